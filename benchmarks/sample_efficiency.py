@@ -1,26 +1,27 @@
 """Return vs environment steps, rlcore vs Stable-Baselines3 with the same hyperparameters.
 
-Run: `python -m benchmarks.sample_efficiency [--quick] [--seeds N] [--pairs td3,ddpg,dqn]`
-(needs the `bench` extra). Pairs: TD3 and DDPG on Pendulum-v1, DQN on CartPole-v1, each
-with rl-baselines3-zoo's tuned hyperparameters for that env (hyperparams/td3.yml,
-ddpg.yml, dqn.yml of rl-zoo3 2.9.2; SB3's defaults for what the zoo leaves unset), spelled
-out on both sides. Ours is Double DQN (rlcore's default), SB3's DQN is vanilla.
+Run: `python -m benchmarks.sample_efficiency [--quick] [--seeds N] [--pairs td3,ddpg,dqn]
+[--workers 2]` (needs the `bench` extra). Pairs: TD3 and DDPG on Pendulum-v1, DQN on
+CartPole-v1, each with rl-baselines3-zoo's tuned hyperparameters for that env
+(hyperparams/td3.yml, ddpg.yml, dqn.yml of rl-zoo3 2.9.2; SB3's defaults for what the zoo
+leaves unset), spelled out on both sides. SB3's DQN is vanilla: the DQN figure shows ours
+twice, as Double DQN (rlcore's default) and with `double=False`.
 
 Every run is evaluated at the same fixed checkpoints: `--eval-episodes` deterministic
 episodes on a separate env with fixed seeds, identical for both libraries. Across seeds:
 the IQM with a 95% percentile-bootstrap band (`rlcore.stats.aggregate_curves`), one figure
 per pair. Writes benchmarks/results/sample_efficiency[_quick].{json,md} and figures/*.png.
 
-Cost (2 vCPUs, one thread, the full default): TD3/DDPG 20k steps with ~10k updates of
-[400, 300] networks at batch 256, DQN 50k steps with 25k updates of [256, 256] at batch 64;
-about 2-4 minutes per run and side, 5 seeds x 3 pairs x 2 sides = 30 runs: 1.5-2 hours on
-a quiet host. `--quick` (2 seeds, 3k/10k steps) takes about 6 minutes.
+Runs go to `--workers` processes (default 2, one torch thread each). Cost of the full
+default on 2 vCPUs: TD3/DDPG 20k steps with ~10k updates of [400, 300] networks at batch
+256, DQN 50k steps with 25k updates of [256, 256] at batch 64; 35 runs of 1-4 minutes.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import time
 from collections.abc import Callable
@@ -49,8 +50,7 @@ class Pair:
     env_id: str
     total: int
     checkpoints: list[int]
-    ours: Callable[[int], object]
-    sb3: Callable[[int], object]
+    sides: dict[str, tuple[str, Callable[[int], object]]]  # label -> ("rlcore" | "sb3", make)
 
 
 def _noise():
@@ -136,7 +136,7 @@ def make_pairs(quick: bool) -> dict[str, Pair]:
         )
 
     # zoo dqn.yml CartPole-v1 (exploration over 16% of the run, final epsilon 0.04).
-    def dqn_ours(seed):
+    def dqn_ours(seed, double=True):
         return DQN(
             gym.make("CartPole-v1"),
             seed=seed,
@@ -154,6 +154,7 @@ def make_pairs(quick: bool) -> dict[str, Pair]:
             hidden=(256, 256),
             max_grad_norm=10.0,
             loss="huber",
+            double=double,
         )
 
     def dqn_sb3(seed):
@@ -180,17 +181,30 @@ def make_pairs(quick: bool) -> dict[str, Pair]:
     pend_points = list(range(pend_every, pend_total + 1, pend_every))
     dqn_points = list(range(dqn_every, dqn_total + 1, dqn_every))
     return {
-        "td3": Pair("TD3 Pendulum-v1", "Pendulum-v1", pend_total, pend_points, td3_ours, td3_sb3),
+        "td3": Pair(
+            "TD3 Pendulum-v1",
+            "Pendulum-v1",
+            pend_total,
+            pend_points,
+            {"rlcore": ("rlcore", td3_ours), "SB3": ("sb3", td3_sb3)},
+        ),
         "ddpg": Pair(
-            "DDPG Pendulum-v1", "Pendulum-v1", pend_total, pend_points, ddpg_ours, ddpg_sb3
+            "DDPG Pendulum-v1",
+            "Pendulum-v1",
+            pend_total,
+            pend_points,
+            {"rlcore": ("rlcore", ddpg_ours), "SB3": ("sb3", ddpg_sb3)},
         ),
         "dqn": Pair(
-            "DQN CartPole-v1 (ours: Double DQN)",
+            "DQN CartPole-v1",
             "CartPole-v1",
             dqn_total,
             dqn_points,
-            dqn_ours,
-            dqn_sb3,
+            {
+                "rlcore (Double DQN)": ("rlcore", dqn_ours),
+                "rlcore (double=False)": ("rlcore", lambda seed: dqn_ours(seed, double=False)),
+                "SB3 (DQN)": ("sb3", dqn_sb3),
+            },
         ),
     }
 
@@ -213,8 +227,8 @@ def evaluate_policy(
     return float(np.mean(returns))
 
 
-def run_ours(pair: Pair, seed: int, episodes: int) -> list[float]:
-    agent = pair.ours(seed)
+def run_ours(pair: Pair, make: Callable[[int], object], seed: int, episodes: int) -> list[float]:
+    agent = make(seed)
     points = set(pair.checkpoints)
     curve: list[float] = []
 
@@ -226,10 +240,10 @@ def run_ours(pair: Pair, seed: int, episodes: int) -> list[float]:
     return curve
 
 
-def run_sb3(pair: Pair, seed: int, episodes: int) -> list[float]:
+def run_sb3(pair: Pair, make: Callable[[int], object], seed: int, episodes: int) -> list[float]:
     from stable_baselines3.common.callbacks import BaseCallback
 
-    model = pair.sb3(seed)
+    model = make(seed)
     points = set(pair.checkpoints)
     curve: list[float] = []
 
@@ -259,74 +273,142 @@ def figure(pair: Pair, curves: dict[str, np.ndarray], path: Path) -> None:
     plt.close(fig)
 
 
+def _run_task(task: tuple[str, str, int, bool, int]) -> tuple[str, str, int, list[float], float]:
+    """One (pair, side, seed) run in a worker process: its curve and wall seconds."""
+    key, label, seed, quick, episodes = task
+    torch.set_num_threads(1)
+    pair = make_pairs(quick)[key]
+    kind, make = pair.sides[label]
+    t0 = time.perf_counter()
+    run = run_ours if kind == "rlcore" else run_sb3
+    curve = run(pair, make, seed, episodes)
+    return key, label, seed, curve, time.perf_counter() - t0
+
+
+def _run_all(tasks: list, workers: int):
+    if workers <= 1:
+        yield from map(_run_task, tasks)
+        return
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        yield from pool.imap_unordered(_run_task, tasks)
+
+
+def _report_pair(key: str, pair: Pair, curves: dict[str, np.ndarray], fig_name: str) -> list[str]:
+    bands = {label: aggregate_curves(a, statistic="iqm") for label, a in curves.items()}
+    labels = list(curves)
+    sb3 = next(label for label in labels if pair.sides[label][0] == "sb3")
+    ours = [label for label in labels if label != sb3]
+    lines = [
+        f"## {pair.name}",
+        "",
+        f"![{key}](figures/{fig_name})",
+        "",
+        "| steps | " + " | ".join(f"{label} IQM [95% CI]" for label in labels) + " | "
+        + " | ".join(f"{label} >= SB3" for label in ours) + " |",
+        "| ---: | " + " | ".join("---" for _ in labels) + " | "
+        + " | ".join(":---:" for _ in ours) + " |",
+    ]  # fmt: skip
+    for i, step in enumerate(pair.checkpoints):
+        cells = [
+            f"{bands[label].center[i]:.1f} [{bands[label].low[i]:.1f}, {bands[label].high[i]:.1f}]"
+            for label in labels
+        ]
+        verdicts = [
+            "yes" if bands[label].center[i] >= bands[sb3].center[i] else "no" for label in ours
+        ]
+        lines.append(f"| {step} | " + " | ".join(cells) + " | " + " | ".join(verdicts) + " |")
+    lines.append("")
+    for label in ours:
+        o, b = bands[label], bands[sb3]
+        at_least = int(np.sum(o.center >= b.center))
+        overlap = int(np.sum((o.low <= b.high) & (b.low <= o.high)))
+        lines.append(
+            f"- {label}: IQM >= SB3 at {at_least} of {len(pair.checkpoints)} checkpoints; "
+            f"95% intervals overlap at {overlap}; final IQM {iqm(curves[label][:, -1]):.1f} "
+            f"vs SB3 {iqm(curves[sb3][:, -1]):.1f}."
+        )
+    lines.append("")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short runs (2 seeds by default)")
     parser.add_argument("--seeds", type=int, default=None, help="seeds per side (default 5)")
     parser.add_argument("--pairs", default="td3,ddpg,dqn", help="comma-separated subset")
     parser.add_argument("--eval-episodes", type=int, default=None, help="default 10 (quick 5)")
+    parser.add_argument("--workers", type=int, default=2, help="parallel runs (default 2)")
     parser.add_argument("--out", default="benchmarks/results")
     args = parser.parse_args(argv)
     seeds = args.seeds or (2 if args.quick else 5)
     episodes = args.eval_episodes or (5 if args.quick else 10)
     pairs = make_pairs(args.quick)
+    keys = args.pairs.split(",")
+    unknown = [k for k in keys if k not in pairs]
+    if unknown:
+        parser.error(f"unknown pair(s) {unknown}; choose from {sorted(pairs)}")
     out = Path(args.out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     stem = "sample_efficiency_quick" if args.quick else "sample_efficiency"
     command = "python -m benchmarks.sample_efficiency" + (" --quick" if args.quick else "")
     if args.seeds:
         command += f" --seeds {args.seeds}"
-    results: dict = {"command": command, "seeds": seeds, "eval_episodes": episodes, "pairs": {}}
+    if args.pairs != parser.get_default("pairs"):
+        command += f" --pairs {args.pairs}"
+    # Seeds outermost, sides alternating: a host that slows down mid-run slows both alike.
+    tasks = [
+        (key, label, seed, args.quick, episodes)
+        for seed in range(seeds)
+        for key in keys
+        for label in pairs[key].sides
+    ]
+    got: dict[tuple[str, str, int], list[float]] = {}
+    seconds: dict[str, float] = {key: 0.0 for key in keys}
+    t0 = time.perf_counter()
+    for n, (key, label, seed, curve, wall) in enumerate(_run_all(tasks, args.workers), 1):
+        got[(key, label, seed)] = curve
+        seconds[key] += wall
+        print(
+            f"[{n}/{len(tasks)}] {pairs[key].name}, {label}, seed {seed}: {wall:.0f} s "
+            f"(final {curve[-1]:.1f}; {time.perf_counter() - t0:.0f} s elapsed)",
+            flush=True,
+        )
+    results: dict = {
+        "command": command,
+        "seeds": seeds,
+        "eval_episodes": episodes,
+        "workers": args.workers,
+        "wall_seconds": time.perf_counter() - t0,
+        "pairs": {},
+    }
     lines = [
         "# Sample efficiency: rlcore vs Stable-Baselines3 (rl-baselines3-zoo hyperparameters)",
         "",
         f"Command: `{command}`; {seeds} seeds per side, {episodes} deterministic evaluation "
-        "episodes per checkpoint; IQM over seeds with 95% percentile-bootstrap intervals.",
+        "episodes per checkpoint; IQM over seeds with 95% percentile-bootstrap intervals. "
+        f"torch {torch.__version__}, {args.workers} worker process(es) with one thread each; "
+        f"{results['wall_seconds'] / 60:.0f} min wall.",
         "",
     ]
-    for key in args.pairs.split(","):
+    for key in keys:
         pair = pairs[key]
-        curves: dict[str, list[list[float]]] = {"rlcore": [], "SB3": []}
-        t0 = time.perf_counter()
-        for seed in range(seeds):  # alternate the two sides, seed by seed
-            curves["rlcore"].append(run_ours(pair, seed, episodes))
-            curves["SB3"].append(run_sb3(pair, seed, episodes))
-            print(f"{pair.name} seed {seed} done ({time.perf_counter() - t0:.0f} s)", flush=True)
-        arrays = {k: np.asarray(v) for k, v in curves.items()}
+        curves = {
+            label: np.asarray([got[(key, label, seed)] for seed in range(seeds)])
+            for label in pair.sides
+        }
         fig_path = out / "figures" / f"{stem}_{key}.png"
-        figure(pair, arrays, fig_path)
-        bands = {k: aggregate_curves(a, statistic="iqm") for k, a in arrays.items()}
+        figure(pair, curves, fig_path)
+        bands = {label: aggregate_curves(a, statistic="iqm") for label, a in curves.items()}
         results["pairs"][key] = {
             "name": pair.name,
             "checkpoints": pair.checkpoints,
-            "curves": curves,
-            "iqm": {k: b.center.tolist() for k, b in bands.items()},
-            "ci_low": {k: b.low.tolist() for k, b in bands.items()},
-            "ci_high": {k: b.high.tolist() for k, b in bands.items()},
-            "seconds": time.perf_counter() - t0,
+            "curves": {label: a.tolist() for label, a in curves.items()},
+            "iqm": {label: b.center.tolist() for label, b in bands.items()},
+            "ci_low": {label: b.low.tolist() for label, b in bands.items()},
+            "ci_high": {label: b.high.tolist() for label, b in bands.items()},
+            "cpu_seconds_of_runs": seconds[key],
         }
-        lines += [
-            f"## {pair.name}",
-            "",
-            f"![{key}](figures/{fig_path.name})",
-            "",
-            "| steps | rlcore IQM [95% CI] | SB3 IQM [95% CI] | rlcore >= SB3 |",
-            "| ---: | --- | --- | :---: |",
-        ]
-        for i, step in enumerate(pair.checkpoints):
-            o, s = bands["rlcore"], bands["SB3"]
-            lines.append(
-                f"| {step} | {o.center[i]:.1f} [{o.low[i]:.1f}, {o.high[i]:.1f}] | "
-                f"{s.center[i]:.1f} [{s.low[i]:.1f}, {s.high[i]:.1f}] | "
-                f"{'yes' if o.center[i] >= s.center[i] else 'no'} |"
-            )
-        lines += [
-            "",
-            f"Final-checkpoint IQM: rlcore {iqm(arrays['rlcore'][:, -1]):.1f}, "
-            f"SB3 {iqm(arrays['SB3'][:, -1]):.1f}; wall time for the pair "
-            f"{results['pairs'][key]['seconds']:.0f} s.",
-            "",
-        ]
+        lines += _report_pair(key, pair, curves, fig_path.name)
     (out / f"{stem}.json").write_text(json.dumps(results, indent=2))
     (out / f"{stem}.md").write_text("\n".join(lines))
     print(f"wrote {out / stem}.md")

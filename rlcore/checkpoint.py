@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 FORMAT = "rlcore-checkpoint"
-VERSION = 1
+VERSION = 2  # 2: optimiser states of rlcore.optim.Adam (flat parameters)
 
 
 class CheckpointError(ValueError):

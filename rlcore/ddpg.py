@@ -17,11 +17,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from rlcore.agent import _space_text, clip_grad_norm, make_optimizer
+from rlcore.agent import _space_text
 from rlcore.config import DDPGConfig
 from rlcore.exploration import current_scale, make_noise
 from rlcore.nn import Actor, EnsembleCritic
 from rlcore.off_policy import OffPolicyAgent
+from rlcore.optim import Adam, FlatParameters, clip_grad_norm
 from rlcore.targets import soft_update
 
 
@@ -69,16 +70,20 @@ class DDPG(OffPolicyAgent):
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_target.eval()
         self.critic_target.eval()
-        self.actor_optimizer = make_optimizer(self.actor.parameters(), cfg.actor_lr, self.device)
-        self.critic_optimizer = make_optimizer(
-            self.critic.parameters(), cfg.critic_lr, self.device, cfg.critic_weight_decay
+        # Each network's parameters live in one flat tensor (rlcore.optim): Adam, clipping
+        # and the Polyak update are one kernel per network.
+        self.actor_optimizer = Adam(self.actor, cfg.actor_lr)
+        self.critic_optimizer = Adam(
+            self.critic, cfg.critic_lr, weight_decay=cfg.critic_weight_decay
         )
-        self._actor_params = list(self.actor.parameters())
-        self._critic_params = list(self.critic.parameters())
-        self._target_params = list(self.actor_target.parameters()) + list(
-            self.critic_target.parameters()
-        )
-        self._online_params = self._actor_params + self._critic_params
+        self._actor_flat = self.actor_optimizer.flat
+        self._critic_flat = self.critic_optimizer.flat
+        self._actor_params = self._actor_flat.params
+        self._target_params = [
+            FlatParameters(self.actor_target, grads=False).data,
+            FlatParameters(self.critic_target, grads=False).data,
+        ]
+        self._online_params = [self._actor_flat.data, self._critic_flat.data]
         # BatchNorm statistics follow the online nets (the action-box buffers never change).
         self._online_buffers, self._target_buffers = [], []
         if cfg.batch_norm:
@@ -194,10 +199,10 @@ class DDPG(OffPolicyAgent):
             )
             q = self.critic(obs, batch.actions)  # (n_critics, batch)
             critic_loss = (q - target).pow(2).mean(dim=1).sum()
-            self.critic_optimizer.zero_grad(set_to_none=True)
+            self.critic_optimizer.zero_grad()
             critic_loss.backward()
             if cfg.max_grad_norm is not None:
-                clip_grad_norm(self._critic_params, cfg.max_grad_norm)
+                clip_grad_norm(self._critic_flat, cfg.max_grad_norm)
             self.critic_optimizer.step()
             self.num_updates += 1
             self._log_metric("critic_loss", critic_loss)
@@ -212,11 +217,11 @@ class DDPG(OffPolicyAgent):
         if cfg.batch_norm:
             self.critic.eval()  # the actor's batch must not move the critic's statistics
         actor_loss = -self.critic.q1(obs, self.actor.forward_normalized(obs)).mean()
-        self.actor_optimizer.zero_grad(set_to_none=True)
+        self.actor_optimizer.zero_grad()
         # Gradients for the actor only: the critic's weight gradients are never needed here.
         actor_loss.backward(inputs=self._actor_params)
         if cfg.max_grad_norm is not None:
-            clip_grad_norm(self._actor_params, cfg.max_grad_norm)
+            clip_grad_norm(self._actor_flat, cfg.max_grad_norm)
         self.actor_optimizer.step()
         if cfg.batch_norm:
             self.critic.train()

@@ -10,11 +10,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rlcore.agent import _space_text, clip_grad_norm, make_optimizer
+from rlcore.agent import _space_text
 from rlcore.config import DQNConfig, schedule_value
 from rlcore.nn import QNetwork
 from rlcore.off_policy import OffPolicyAgent
-from rlcore.targets import hard_update, soft_update
+from rlcore.optim import Adam, FlatParameters, clip_grad_norm
+from rlcore.targets import soft_update
 
 
 class DQN(OffPolicyAgent):
@@ -44,9 +45,9 @@ class DQN(OffPolicyAgent):
         )
         self.q_target = copy.deepcopy(self.q_net)
         self.q_target.requires_grad_(False)
-        self.optimizer = make_optimizer(self.q_net.parameters(), cfg.learning_rate, self.device)
-        self._online_params = list(self.q_net.parameters())
-        self._target_params = list(self.q_target.parameters())
+        self.optimizer = Adam(self.q_net, cfg.learning_rate)  # flat parameters: rlcore.optim
+        self._online_params = [self.optimizer.flat.data]
+        self._target_params = [FlatParameters(self.q_target, grads=False).data]
         self._build_buffer((), discrete=True)
         self._target_updates = 0
 
@@ -112,10 +113,10 @@ class DQN(OffPolicyAgent):
                 loss = F.smooth_l1_loss(q, target)
             else:
                 loss = F.mse_loss(q, target)
-            self.optimizer.zero_grad(set_to_none=True)
+            self.optimizer.zero_grad()
             loss.backward()
             if cfg.max_grad_norm is not None:
-                clip_grad_norm(self._online_params, cfg.max_grad_norm)
+                clip_grad_norm(self.optimizer.flat, cfg.max_grad_norm)
             self.optimizer.step()
             self.num_updates += 1
             self._log_metric("loss", loss)
@@ -149,10 +150,7 @@ class DQN(OffPolicyAgent):
         cfg = self.config
         due = self.num_timesteps // cfg.target_update_interval
         if due > self._target_updates:
-            if cfg.tau == 1.0:
-                hard_update(self.q_target, self.q_net)
-            else:
-                soft_update(self._target_params, self._online_params, cfg.tau)
+            soft_update(self._target_params, self._online_params, cfg.tau)  # tau 1: a copy
             self._target_updates = due
 
     def _state_objects(self) -> dict[str, Any]:

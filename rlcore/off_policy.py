@@ -15,9 +15,11 @@ from rlcore.config import OffPolicyConfig
 class OffPolicyAgent(Agent):
     """Replay-based agent. Subclasses implement action selection and `_train`.
 
-    Update ratio: after `learning_starts` environment steps, one round of
-    `gradient_steps` updates is due every `train_freq` environment steps, counted over all
-    envs of a vector env, so the ratio of updates to data does not depend on `num_envs`.
+    Update ratio: one round of `gradient_steps` updates is due at every multiple of
+    `train_freq` environment steps beyond `learning_starts` (Stable-Baselines3's rule: with
+    learning_starts 1000 and train_freq 256 the first round comes at step 1024), steps
+    counted over all envs of a vector env, so the ratio of updates to data does not depend
+    on `num_envs`.
     """
 
     config: OffPolicyConfig
@@ -100,7 +102,9 @@ class OffPolicyAgent(Agent):
 
     def _train_if_due(self) -> None:
         cfg = self.config
-        rounds_due = max(0, (self.num_timesteps - cfg.learning_starts) // cfg.train_freq)
+        rounds_due = max(
+            0, self.num_timesteps // cfg.train_freq - cfg.learning_starts // cfg.train_freq
+        )
         if rounds_due <= self._train_rounds:
             return
         if len(self.buffer) < cfg.batch_size or cfg.gradient_steps == 0:

@@ -10,9 +10,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rlcore.agent import Agent, _Session, _space_text, clip_grad_norm, make_optimizer
+from rlcore.agent import Agent, _Session, _space_text
 from rlcore.config import REINFORCEConfig
 from rlcore.nn import MLP, GaussianPolicyHead
+from rlcore.optim import Adam, clip_grad_norm
 
 
 @dataclass
@@ -119,13 +120,11 @@ class REINFORCE(Agent):
             high = self.action_space.high.reshape(-1).astype(np.float32)
             self._center = torch.as_tensor((high + low) / 2, device=self.device)
             self._scale = torch.as_tensor((high - low) / 2, device=self.device)
-        self.optimizer = make_optimizer(self.actor.parameters(), cfg.learning_rate, self.device)
+        self.optimizer = Adam(self.actor, cfg.learning_rate)
         self.value: torch.nn.Module | None = None
         if cfg.baseline == "value":
             self.value = MLP(self.obs_dim, cfg.value_hidden, 1, activation="tanh").to(self.device)
-            self.value_optimizer = make_optimizer(
-                self.value.parameters(), cfg.value_lr, self.device
-            )
+            self.value_optimizer = Adam(self.value, cfg.value_lr)
         self.episode_buffer = EpisodeBuffer(self.num_envs, cfg.gamma)
 
     @property
@@ -250,16 +249,16 @@ class REINFORCE(Agent):
     def _update(self, batch: EpisodeBatch) -> dict[str, float]:
         cfg = self.config
         losses = self.losses(batch)
-        self.optimizer.zero_grad(set_to_none=True)
+        self.optimizer.zero_grad()
         losses["policy_loss"].backward()
         if cfg.max_grad_norm is not None:
-            clip_grad_norm(list(self.actor.parameters()), cfg.max_grad_norm)
+            clip_grad_norm(self.optimizer.flat, cfg.max_grad_norm)
         self.optimizer.step()
         if self.value is not None:
             obs = self.preprocess(batch.obs)
             for _ in range(cfg.value_steps):
                 value_loss = F.mse_loss(self._values(obs), batch.returns)
-                self.value_optimizer.zero_grad(set_to_none=True)
+                self.value_optimizer.zero_grad()
                 value_loss.backward()
                 self.value_optimizer.step()
         self.num_updates += 1

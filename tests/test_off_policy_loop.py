@@ -87,6 +87,16 @@ def test_update_ratio_does_not_depend_on_num_envs():
     assert multi.num_updates == (multi.num_timesteps - 100) // 2
 
 
+def test_training_rounds_fall_on_multiples_of_train_freq():
+    # Stable-Baselines3's schedule: a round after every train_freq steps once past
+    # learning_starts, so with 1000 and 256 the first round is at step 1024, not 1256.
+    agent = DQN("CartPole-v1", seed=0, learning_starts=10, batch_size=4, train_freq=4,
+                gradient_steps=3)  # fmt: skip
+    updates_at = {}
+    agent.learn(24, callback=lambda a: updates_at.setdefault(a.num_timesteps, a.num_updates))
+    assert [updates_at[t] for t in (11, 12, 15, 16, 24)] == [0, 3, 3, 6, 12]
+
+
 def test_gymnasium_same_step_vector_env():
     from gymnasium.vector import AutoresetMode
 
