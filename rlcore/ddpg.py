@@ -84,6 +84,10 @@ class DDPG(OffPolicyAgent):
             FlatParameters(self.critic_target, grads=False).data,
         ]
         self._online_params = [self._actor_flat.data, self._critic_flat.data]
+        # Hand-written gradients (rlcore.nn) where the networks allow; False forces autograd.
+        self.manual_backward = (
+            self.critic.has_manual_backward() and self.actor.has_manual_backward()
+        )
         # BatchNorm statistics follow the online nets (the action-box buffers never change).
         self._online_buffers, self._target_buffers = [], []
         if cfg.batch_norm:
@@ -197,10 +201,16 @@ class DDPG(OffPolicyAgent):
             target = self.td_target(
                 batch.rewards, self.preprocess(batch.next_obs), batch.terminated
             )
-            q = self.critic(obs, batch.actions)  # (n_critics, batch)
-            critic_loss = (q - target).pow(2).mean(dim=1).sum()
-            self.critic_optimizer.zero_grad()
-            critic_loss.backward()
+            if self.manual_backward:
+                q, inputs = self.critic.forward_cached(obs, batch.actions)  # (n_critics, B)
+                error = q - target
+                critic_loss = error.square().mean(dim=1).sum()
+                self.critic.backward_cached(inputs, error.mul_(2.0 / cfg.batch_size))
+            else:
+                q = self.critic(obs, batch.actions)
+                critic_loss = (q - target).pow(2).mean(dim=1).sum()
+                self.critic_optimizer.zero_grad()
+                critic_loss.backward()
             if cfg.max_grad_norm is not None:
                 clip_grad_norm(self._critic_flat, cfg.max_grad_norm)
             self.critic_optimizer.step()
@@ -216,10 +226,18 @@ class DDPG(OffPolicyAgent):
         cfg = self.config
         if cfg.batch_norm:
             self.critic.eval()  # the actor's batch must not move the critic's statistics
-        actor_loss = -self.critic.q1(obs, self.actor.forward_normalized(obs)).mean()
-        self.actor_optimizer.zero_grad()
-        # Gradients for the actor only: the critic's weight gradients are never needed here.
-        actor_loss.backward(inputs=self._actor_params)
+        if self.manual_backward:
+            # loss = -mean_b Q1(s_b, mu(s_b)), differentiated by hand.
+            action, cache = self.actor.forward_cached(obs)
+            grad_q1 = torch.full_like(action[:, :1], -1.0 / len(obs))
+            q1, grad_action = self.critic.q1_action_grad(obs, action, grad_q1)
+            actor_loss = -q1.mean()
+            self.actor.backward_cached(cache, grad_action)
+        else:
+            actor_loss = -self.critic.q1(obs, self.actor.forward_normalized(obs)).mean()
+            self.actor_optimizer.zero_grad()
+            # Gradients for the actor only: the critic's weight gradients are never needed.
+            actor_loss.backward(inputs=self._actor_params)
         if cfg.max_grad_norm is not None:
             clip_grad_norm(self._actor_flat, cfg.max_grad_norm)
         self.actor_optimizer.step()

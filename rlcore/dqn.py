@@ -48,6 +48,8 @@ class DQN(OffPolicyAgent):
         self.optimizer = Adam(self.q_net, cfg.learning_rate)  # flat parameters: rlcore.optim
         self._online_params = [self.optimizer.flat.data]
         self._target_params = [FlatParameters(self.q_target, grads=False).data]
+        # Hand-written gradients (rlcore.nn) where the network allows; False forces autograd.
+        self.manual_backward = self.q_net.has_manual_backward()
         self._build_buffer((), discrete=True)
         self._target_updates = 0
 
@@ -97,24 +99,35 @@ class DQN(OffPolicyAgent):
 
     def _train(self, gradient_steps: int) -> None:
         cfg = self.config
+        n = cfg.batch_size
         for _ in range(gradient_steps):
-            batch = self.buffer.sample(cfg.batch_size)
+            batch = self.buffer.sample(n)
             obs = self.preprocess(batch.obs)
             next_obs = self.preprocess(batch.next_obs)
-            if cfg.double:
-                # One online pass over [s; s'] serves Q(s, a) and the argmax at s'.
-                q_both = self.q_net(torch.cat([obs, next_obs]))
-                q_all, q_next_online = q_both[: cfg.batch_size], q_both[cfg.batch_size :]
+            # Double DQN: one online pass over [s; s'] serves Q(s, a) and the argmax at s'.
+            online_in = torch.cat([obs, next_obs]) if cfg.double else obs
+            if self.manual_backward:
+                q_online, inputs = self.q_net.forward_cached(online_in)
             else:
-                q_all, q_next_online = self.q_net(obs), None
+                q_online = self.q_net(online_in)
+            q_all = q_online[:n]
+            q_next_online = q_online[n:] if cfg.double else None
             target = self.td_target(batch.rewards, next_obs, batch.terminated, q_next_online)
             q = q_all.gather(1, batch.actions).squeeze(1)
-            if cfg.loss == "huber":
-                loss = F.smooth_l1_loss(q, target)
+            loss = (F.smooth_l1_loss if cfg.loss == "huber" else F.mse_loss)(q, target)
+            if self.manual_backward:
+                # d loss / d q: clip(q - y, -1, 1) / n for Huber, 2 (q - y) / n for MSE,
+                # placed in the taken action's column; backward over the first n rows only.
+                error = q - target
+                if cfg.loss == "huber":
+                    grad_q = error.clamp_(-1.0, 1.0).mul_(1.0 / n)
+                else:
+                    grad_q = error.mul_(2.0 / n)
+                grad_all = torch.zeros_like(q_all).scatter_(1, batch.actions, grad_q[:, None])
+                self.q_net.backward_cached([x[:n] for x in inputs], grad_all)
             else:
-                loss = F.mse_loss(q, target)
-            self.optimizer.zero_grad()
-            loss.backward()
+                self.optimizer.zero_grad()
+                loss.backward()
             if cfg.max_grad_norm is not None:
                 clip_grad_norm(self.optimizer.flat, cfg.max_grad_norm)
             self.optimizer.step()

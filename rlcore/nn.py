@@ -30,6 +30,32 @@ def _uniform_(layer: nn.Linear, bound: float) -> None:
     nn.init.uniform_(layer.bias, -bound, bound)
 
 
+# --- hand-written backward passes ---------------------------------------------------------
+# The agents' fast path: for Linear layers with ReLU or Tanh between them, forward_cached()
+# keeps each layer's input and backward_cached() writes the weight gradients straight into
+# the parameters' .grad (with out=), the same kernels autograd would run, without building
+# a graph or running its engine (which costs more than the matmuls for small networks).
+# tests/test_manual_backward.py checks every one against autograd.
+
+_threshold_backward = torch.ops.aten.threshold_backward.default
+_tanh_backward = torch.ops.aten.tanh_backward.default
+
+
+def _activation_backward(grad: torch.Tensor, out: torch.Tensor, fn) -> torch.Tensor:
+    """Gradient through relu or tanh, from the activation's output."""
+    if fn is torch.relu:
+        return _threshold_backward(grad, out, 0)
+    return _tanh_backward(grad, out)
+
+
+def _manual_activation(module: nn.Module):
+    """torch.relu / torch.tanh for an nn.ReLU / nn.Tanh module, else None (no fast path)."""
+    return {nn.ReLU: torch.relu, nn.Tanh: torch.tanh}.get(type(module))
+
+
+_IN_PLACE = {torch.relu: torch.relu_, torch.tanh: torch.tanh_}
+
+
 class MLP(nn.Sequential):
     """Linear layers with an activation between them (and optional BatchNorm after each hidden).
 
@@ -79,13 +105,50 @@ class MLP(nn.Sequential):
         return plan
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self._run(x, None)
+
+    def _run(self, x: torch.Tensor, inputs: list[torch.Tensor] | None) -> torch.Tensor:
         if self._plan is None:
             self._plan = self._build_plan()
+        in_place = not torch.is_grad_enabled()  # activations overwrite the fresh matmul output
         for weight, bias, then in self._plan:
+            if inputs is not None:
+                inputs.append(x)
             x = F.linear(x, weight, bias)
             for fn in then:
-                x = fn(x)
+                x = _IN_PLACE.get(fn, fn)(x) if in_place else fn(x)
         return x
+
+    def has_manual_backward(self) -> bool:
+        """True when backward_cached() covers this net: Linear layers, ReLU or Tanh between."""
+        if self._plan is None:
+            self._plan = self._build_plan()
+        return all(
+            len(then) == (1 if i < len(self._plan) - 1 else 0)
+            and all(fn in (torch.relu, torch.tanh) for fn in then)
+            for i, (_, _, then) in enumerate(self._plan)
+        )
+
+    def forward_cached(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """forward() without autograd, plus each layer's input for backward_cached()."""
+        inputs: list[torch.Tensor] = []
+        with torch.no_grad():
+            x = self._run(x, inputs)
+        return x, inputs
+
+    @torch.no_grad()
+    def backward_cached(self, inputs: list[torch.Tensor], grad_out: torch.Tensor) -> None:
+        """Write d loss / d parameters into every parameter's .grad, given d loss / d output.
+
+        Overwrites the gradients (no accumulation). Needs has_manual_backward().
+        """
+        grad = grad_out
+        for i in range(len(self._plan) - 1, -1, -1):
+            weight, bias, _ = self._plan[i]
+            torch.mm(grad.t(), inputs[i], out=weight.grad)
+            torch.sum(grad, 0, out=bias.grad)
+            if i > 0:
+                grad = _activation_backward(grad.mm(weight), inputs[i], self._plan[i - 1][2][0])
 
 
 class QNetwork(nn.Module):
@@ -119,6 +182,17 @@ class QNetwork(nn.Module):
             return features
         adv = self.advantage(features)
         return self.value(features) + adv - adv.mean(dim=1, keepdim=True)
+
+    def has_manual_backward(self) -> bool:
+        return not self.dueling and self.body.has_manual_backward()
+
+    def forward_cached(self, obs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """forward() without autograd, plus each layer's input (needs has_manual_backward())."""
+        return self.body.forward_cached(obs)
+
+    def backward_cached(self, inputs: list[torch.Tensor], grad_q: torch.Tensor) -> None:
+        """Write d loss / d parameters into .grad, given d loss / d Q(s, .)."""
+        self.body.backward_cached(inputs, grad_q)
 
 
 class Actor(nn.Module):
@@ -166,6 +240,21 @@ class Actor(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.to_box(self.forward_normalized(obs))
+
+    def has_manual_backward(self) -> bool:
+        return self.net.has_manual_backward()
+
+    def forward_cached(self, obs: torch.Tensor) -> tuple[torch.Tensor, tuple]:
+        """forward_normalized() without autograd, plus what backward_cached() needs."""
+        pre_tanh, inputs = self.net.forward_cached(obs)
+        y = torch.tanh(pre_tanh)
+        return y, (inputs, y)
+
+    @torch.no_grad()
+    def backward_cached(self, cache: tuple, grad_y: torch.Tensor) -> None:
+        """Write d loss / d parameters into .grad, given d loss / d forward_normalized()."""
+        inputs, y = cache
+        self.net.backward_cached(inputs, _tanh_backward(grad_y, y))
 
 
 class EnsembleLinear(nn.Module):
@@ -249,13 +338,24 @@ class EnsembleCritic(nn.Module):
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """All critics: returns (n_critics, B)."""
+        return self._run(obs, action, None)
+
+    def _run(
+        self, obs: torch.Tensor, action: torch.Tensor, inputs: list[torch.Tensor] | None
+    ) -> torch.Tensor:
         x = torch.cat([obs, action], dim=1).expand(self.n_critics, -1, -1)
-        act = torch.relu if type(self.act) is nn.ReLU else self.act
+        act = _manual_activation(self.act) or self.act
+        if not torch.is_grad_enabled():
+            act = _IN_PLACE.get(act, act)  # overwrite the fresh matmul output
         for layer, norm in zip(self.layers, self.norms, strict=True):
+            if inputs is not None:
+                inputs.append(x)
             x = torch.baddbmm(layer.bias, x, layer.weight)  # = layer(x), without __call__
             if type(norm) is not nn.Identity:
                 x = norm(x)
             x = act(x)
+        if inputs is not None:
+            inputs.append(x)
         return torch.baddbmm(self.out.bias, x, self.out.weight).squeeze(-1)
 
     def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -267,6 +367,57 @@ class EnsembleCritic(nn.Module):
                 x = norm.forward_member(x, 0)
             x = self.act(x)
         return self.out.forward_member(x, 0).squeeze(-1)
+
+    def has_manual_backward(self) -> bool:
+        """True when forward_cached()/backward_cached() cover this net (ReLU or Tanh, no BN)."""
+        no_norms = all(type(norm) is nn.Identity for norm in self.norms)
+        return no_norms and _manual_activation(self.act) is not None
+
+    def forward_cached(
+        self, obs: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """forward() without autograd, (n_critics, B), plus each layer's input."""
+        inputs: list[torch.Tensor] = []
+        with torch.no_grad():
+            q = self._run(obs, action, inputs)
+        return q, inputs
+
+    @torch.no_grad()
+    def backward_cached(self, inputs: list[torch.Tensor], grad_q: torch.Tensor) -> None:
+        """Write d loss / d parameters into .grad, given d loss / d q of shape (n_critics, B)."""
+        act = _manual_activation(self.act)
+        layers = [*self.layers, self.out]
+        grad = grad_q.unsqueeze(-1)
+        for i in range(len(layers) - 1, -1, -1):
+            layer = layers[i]
+            torch.bmm(inputs[i].transpose(1, 2), grad, out=layer.weight.grad)
+            torch.sum(grad, 1, keepdim=True, out=layer.bias.grad)
+            if i > 0:
+                grad = torch.bmm(grad, layer.weight.transpose(1, 2))
+                grad = _activation_backward(grad, inputs[i], act)
+
+    @torch.no_grad()
+    def q1_action_grad(
+        self, obs: torch.Tensor, action: torch.Tensor, grad_q1: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(q1, d loss / d action) for the first critic, given d loss / d q1 of shape (B, 1);
+        no parameter gradients (the deterministic policy gradient needs only these)."""
+        act = _manual_activation(self.act)
+        act_in_place = _IN_PLACE[act]
+        layers = [*self.layers, self.out]
+        x = torch.cat([obs, action], dim=1)
+        inputs = []
+        for layer in self.layers:
+            inputs.append(x)
+            x = act_in_place(torch.addmm(layer.bias[0], x, layer.weight[0]))
+        inputs.append(x)
+        q1 = torch.addmm(self.out.bias[0], x, self.out.weight[0]).squeeze(-1)
+        grad = grad_q1
+        for i in range(len(layers) - 1, -1, -1):
+            grad = grad.mm(layers[i].weight[0].t())
+            if i > 0:
+                grad = _activation_backward(grad, inputs[i], act)
+        return q1, grad[:, obs.shape[1] :]
 
 
 class Critic(EnsembleCritic):

@@ -1,0 +1,110 @@
+"""The hand-written backward passes of rlcore.nn against autograd, and the agents' fast path."""
+
+import gymnasium as gym
+import pytest
+import torch
+
+from rlcore import DDPG, DQN, TD3
+from rlcore.nn import MLP, Actor, EnsembleCritic
+from rlcore.optim import FlatParameters
+
+
+def _autograd_grads(module, loss_fn):
+    for p in module.parameters():
+        p.grad = None
+    loss_fn().backward()
+    return torch.cat([p.grad.reshape(-1) for p in module.parameters()])
+
+
+@pytest.mark.parametrize("activation", ["relu", "tanh"])
+def test_mlp_backward_matches_autograd(activation):
+    torch.manual_seed(0)
+    net = MLP(5, (7, 6), 3, activation=activation)
+    x, w = torch.randn(11, 5), torch.randn(11, 3)
+    expected = _autograd_grads(net, lambda: (net(x) * w).sum())
+    flat = FlatParameters(net)
+    flat.grad.fill_(123.0)  # backward_cached overwrites, it does not accumulate
+    out, inputs = net.forward_cached(x)
+    torch.testing.assert_close(out, net(x).detach())
+    net.backward_cached(inputs, w)
+    torch.testing.assert_close(flat.grad, expected, rtol=1e-5, atol=1e-6)
+
+
+def test_actor_backward_matches_autograd():
+    torch.manual_seed(1)
+    actor = Actor(4, low=[-2.0, 0.0], high=[2.0, 1.0], hidden=(8, 8))
+    x, w = torch.randn(9, 4), torch.randn(9, 2)
+    expected = _autograd_grads(actor, lambda: (actor.forward_normalized(x) * w).sum())
+    flat = FlatParameters(actor)
+    y, cache = actor.forward_cached(x)
+    torch.testing.assert_close(y, actor.forward_normalized(x).detach())
+    actor.backward_cached(cache, w)
+    torch.testing.assert_close(flat.grad, expected, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("n_critics", [1, 2])
+@pytest.mark.parametrize("activation", ["relu", "tanh"])
+def test_ensemble_critic_backward_matches_autograd(n_critics, activation):
+    torch.manual_seed(2)
+    critic = EnsembleCritic(3, 2, (8, 5), n_critics=n_critics, activation=activation)
+    obs, act = torch.randn(10, 3), torch.randn(10, 2)
+    w = torch.randn(n_critics, 10)
+    expected = _autograd_grads(critic, lambda: (critic(obs, act) * w).sum())
+    flat = FlatParameters(critic)
+    q, inputs = critic.forward_cached(obs, act)
+    torch.testing.assert_close(q, critic(obs, act).detach())
+    critic.backward_cached(inputs, w)
+    torch.testing.assert_close(flat.grad, expected, rtol=1e-5, atol=1e-6)
+
+
+def test_q1_action_gradient_matches_autograd():
+    torch.manual_seed(3)
+    critic = EnsembleCritic(3, 2, (8, 5), n_critics=2)
+    obs, w = torch.randn(10, 3), torch.randn(10, 1)
+    act = torch.randn(10, 2, requires_grad=True)
+    (critic.q1(obs, act) * w.squeeze(1)).sum().backward()
+    q1, grad_action = critic.q1_action_grad(obs, act.detach(), w)
+    torch.testing.assert_close(q1, critic.q1(obs, act).detach())
+    torch.testing.assert_close(grad_action, act.grad, rtol=1e-5, atol=1e-6)
+
+
+def test_unsupported_networks_fall_back_to_autograd():
+    assert MLP(3, (4,), 1).has_manual_backward()
+    assert not MLP(3, (4,), 1, activation="elu").has_manual_backward()
+    assert not MLP(3, (4,), 1, batch_norm=True).has_manual_backward()
+    assert not EnsembleCritic(3, 1, (4,), batch_norm=True).has_manual_backward()
+    agent = DDPG("Pendulum-v1", seed=0, actor_hidden=(8,), critic_hidden=(8,), batch_norm=True)
+    assert not agent.manual_backward
+    assert TD3("Pendulum-v1", seed=0, actor_hidden=(8,), critic_hidden=(8,)).manual_backward
+
+
+@pytest.mark.parametrize("cls", [TD3, DDPG])
+def test_training_with_hand_written_gradients_equals_autograd(cls):
+    extra = {} if cls is TD3 else {"batch_norm": False, "critic_weight_decay": 0.0}
+    params = []
+    for manual in (True, False):
+        agent = cls(
+            gym.make("Pendulum-v1"), seed=3, device="cpu", actor_hidden=(16, 16),
+            critic_hidden=(16, 16), batch_size=24, learning_starts=100, max_grad_norm=5.0,
+            **extra,
+        )  # fmt: skip
+        agent.manual_backward = manual
+        agent.learn(400)
+        params.append(torch.cat([agent._actor_flat.data, agent._critic_flat.data]).clone())
+    torch.testing.assert_close(params[0], params[1], rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("double", [True, False])
+@pytest.mark.parametrize("loss", ["huber", "mse"])
+def test_dqn_hand_written_gradients_equal_autograd(double, loss):
+    params = []
+    for manual in (True, False):
+        agent = DQN(
+            gym.make("CartPole-v1"), seed=0, device="cpu", hidden=(16, 16), batch_size=20,
+            learning_starts=50, train_freq=1, double=double, loss=loss, max_grad_norm=1.0,
+        )  # fmt: skip
+        agent.manual_backward = manual
+        agent.learn(300)
+        params.append(agent.optimizer.flat.data.clone())
+    torch.testing.assert_close(params[0], params[1], rtol=1e-5, atol=1e-6)
+    assert not DQN("CartPole-v1", seed=0, dueling=True).manual_backward
