@@ -134,6 +134,15 @@ class Agent:
             obs = obs.float()
         return obs.reshape(obs.shape[0], -1)
 
+    def _const(self, value: float) -> torch.Tensor:
+        """`value` as a cached 0-dim float32 tensor on the agent's device. A Python float
+        meeting a tensor costs a conversion op on every use, which small updates notice."""
+        cache = self.__dict__.setdefault("_consts", {})
+        tensor = cache.get(value)
+        if tensor is None:
+            tensor = cache[value] = torch.tensor(value, dtype=torch.float32, device=self.device)
+        return tensor
+
     def obs_to_tensor(self, obs: np.ndarray) -> torch.Tensor:
         return self.preprocess(torch.as_tensor(obs, device=self.device))
 

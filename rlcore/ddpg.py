@@ -26,6 +26,15 @@ from rlcore.optim import Adam, FlatParameters, clip_grad_norm
 from rlcore.targets import soft_update
 
 
+def _critic_loss(error: torch.Tensor) -> torch.Tensor:
+    """sum over critics of the mean squared TD error; error = Q(s, a) - y, (n_critics, B)."""
+    return error.pow(2).mean(dim=1).sum()
+
+
+def _actor_loss(q1: torch.Tensor) -> torch.Tensor:
+    return -q1.mean()
+
+
 class DDPG(OffPolicyAgent):
     """Deterministic actor-critic with replay and Polyak-averaged target networks."""
 
@@ -88,6 +97,8 @@ class DDPG(OffPolicyAgent):
         self.manual_backward = (
             self.critic.has_manual_backward() and self.actor.has_manual_backward()
         )
+        b = cfg.batch_size
+        self._actor_grad_q1 = torch.full((b, 1), -1.0 / b, device=self.device)  # d(-mean)/dq1
         # BatchNorm statistics follow the online nets (the action-box buffers never change).
         self._online_buffers, self._target_buffers = [], []
         if cfg.batch_norm:
@@ -184,12 +195,13 @@ class DDPG(OffPolicyAgent):
             noise = torch.randn(
                 next_action.shape, generator=self.torch_generator, device=next_action.device
             )
-            noise = (noise * cfg.target_policy_noise).clamp_(
+            noise = (noise * self._const(cfg.target_policy_noise)).clamp_(
                 -cfg.target_noise_clip, cfg.target_noise_clip
             )
             next_action = (next_action + noise).clamp_(-1.0, 1.0)
         q_next = self.critic_target(next_obs, next_action).min(dim=0).values
-        return rewards + cfg.gamma * (1.0 - terminated) * q_next
+        not_done = self._const(1.0) - terminated
+        return rewards + self._const(cfg.gamma) * not_done * q_next
 
     def _train(self, gradient_steps: int) -> None:
         cfg = self.config
@@ -204,19 +216,21 @@ class DDPG(OffPolicyAgent):
             if self.manual_backward:
                 q, inputs = self.critic.forward_cached(obs, batch.actions)  # (n_critics, B)
                 error = q - target
-                critic_loss = error.square().mean(dim=1).sum()
-                self.critic.backward_cached(inputs, error.mul_(2.0 / cfg.batch_size))
+                # d/dq of sum_i mean_b (q_ib - y_b)^2; the loss itself is only logged.
+                self.critic.backward_cached(inputs, error * self._const(2.0 / cfg.batch_size))
+                self._log_metric("critic_loss", error, _critic_loss)
             else:
                 q = self.critic(obs, batch.actions)
-                critic_loss = (q - target).pow(2).mean(dim=1).sum()
+                error = q - target
+                critic_loss = _critic_loss(error)
                 self.critic_optimizer.zero_grad()
                 critic_loss.backward()
+                self._log_metric("critic_loss", critic_loss)
             if cfg.max_grad_norm is not None:
                 clip_grad_norm(self._critic_flat, cfg.max_grad_norm)
             self.critic_optimizer.step()
             self.num_updates += 1
-            self._log_metric("critic_loss", critic_loss)
-            self._log_metric("q_mean", q[0].mean())
+            self._log_metric("q_mean", q[0], torch.mean)
             if self.num_updates % cfg.policy_delay == 0:
                 self._update_actor(obs)
         self._set_acting_mode()
@@ -229,15 +243,15 @@ class DDPG(OffPolicyAgent):
         if self.manual_backward:
             # loss = -mean_b Q1(s_b, mu(s_b)), differentiated by hand.
             action, cache = self.actor.forward_cached(obs)
-            grad_q1 = torch.full_like(action[:, :1], -1.0 / len(obs))
-            q1, grad_action = self.critic.q1_action_grad(obs, action, grad_q1)
-            actor_loss = -q1.mean()
+            q1, grad_action = self.critic.q1_action_grad(obs, action, self._actor_grad_q1)
             self.actor.backward_cached(cache, grad_action)
+            self._log_metric("actor_loss", q1, _actor_loss)
         else:
-            actor_loss = -self.critic.q1(obs, self.actor.forward_normalized(obs)).mean()
+            actor_loss = _actor_loss(self.critic.q1(obs, self.actor.forward_normalized(obs)))
             self.actor_optimizer.zero_grad()
             # Gradients for the actor only: the critic's weight gradients are never needed.
             actor_loss.backward(inputs=self._actor_params)
+            self._log_metric("actor_loss", actor_loss)
         if cfg.max_grad_norm is not None:
             clip_grad_norm(self._actor_flat, cfg.max_grad_norm)
         self.actor_optimizer.step()
@@ -246,7 +260,6 @@ class DDPG(OffPolicyAgent):
         soft_update(self._target_params, self._online_params, cfg.tau)
         if self._target_buffers:
             torch._foreach_copy_(self._target_buffers, self._online_buffers)
-        self._log_metric("actor_loss", actor_loss)
 
     # --- checkpoint hooks ----------------------------------------------------------------------
 

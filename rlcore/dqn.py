@@ -114,26 +114,33 @@ class DQN(OffPolicyAgent):
             q_next_online = q_online[n:] if cfg.double else None
             target = self.td_target(batch.rewards, next_obs, batch.terminated, q_next_online)
             q = q_all.gather(1, batch.actions).squeeze(1)
-            loss = (F.smooth_l1_loss if cfg.loss == "huber" else F.mse_loss)(q, target)
             if self.manual_backward:
                 # d loss / d q: clip(q - y, -1, 1) / n for Huber, 2 (q - y) / n for MSE,
                 # placed in the taken action's column; backward over the first n rows only.
                 error = q - target
                 if cfg.loss == "huber":
-                    grad_q = error.clamp_(-1.0, 1.0).mul_(1.0 / n)
+                    grad_q = error.clamp(-1.0, 1.0).mul_(self._const(1.0 / n))
                 else:
-                    grad_q = error.mul_(2.0 / n)
+                    grad_q = error * self._const(2.0 / n)
                 grad_all = torch.zeros_like(q_all).scatter_(1, batch.actions, grad_q[:, None])
                 self.q_net.backward_cached([x[:n] for x in inputs], grad_all)
+                self._log_metric("loss", error, self._loss_of_error)  # reduced when logged
             else:
+                loss = self._loss_of_error(q - target)
                 self.optimizer.zero_grad()
                 loss.backward()
+                self._log_metric("loss", loss)
             if cfg.max_grad_norm is not None:
                 clip_grad_norm(self.optimizer.flat, cfg.max_grad_norm)
             self.optimizer.step()
             self.num_updates += 1
-            self._log_metric("loss", loss)
-            self._log_metric("q_mean", q.mean())
+            self._log_metric("q_mean", q, torch.mean)
+
+    def _loss_of_error(self, error: torch.Tensor) -> torch.Tensor:
+        """The configured loss of the TD errors Q(s, a) - y: Huber (delta 1) or MSE, mean."""
+        if self.config.loss == "huber":
+            return F.smooth_l1_loss(error, torch.zeros_like(error))
+        return error.pow(2).mean()
 
     @torch.no_grad()
     def td_target(
@@ -155,7 +162,8 @@ class DQN(OffPolicyAgent):
             q_next = q_next_target.gather(1, best).squeeze(1)
         else:
             q_next = q_next_target.max(dim=1).values
-        return rewards + self.config.gamma * (1.0 - terminated) * q_next
+        not_done = self._const(1.0) - terminated
+        return rewards + self._const(self.config.gamma) * not_done * q_next
 
     def _on_step(self) -> None:
         """Every `target_update_interval` env steps: a hard copy (tau = 1) or a Polyak step

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -10,6 +11,30 @@ import torch
 from rlcore.agent import Agent, _Session
 from rlcore.buffers import ReplayBuffer
 from rlcore.config import OffPolicyConfig
+
+
+class _MetricQueue:
+    """Per-update metric tensors of one name, reduced to scalars in batches of 256."""
+
+    def __init__(self, reduce: Callable[[torch.Tensor], torch.Tensor] | None) -> None:
+        self.reduce = reduce
+        self.raw: list[torch.Tensor] = []
+        self.scalars: list[torch.Tensor] = []  # 1-D tensors of reduced values
+
+    def add(self, value: torch.Tensor) -> None:
+        self.raw.append(value.detach() if value.requires_grad else value)
+        if len(self.raw) >= 256:  # bounds the memory held between logging intervals
+            self._fold()
+
+    def _fold(self) -> None:
+        if self.raw:
+            values = self.raw if self.reduce is None else [self.reduce(v) for v in self.raw]
+            self.scalars.append(torch.stack(values))
+            self.raw = []
+
+    def mean(self) -> torch.Tensor | None:
+        self._fold()
+        return torch.cat(self.scalars).mean() if self.scalars else None
 
 
 class OffPolicyAgent(Agent):
@@ -36,7 +61,7 @@ class OffPolicyAgent(Agent):
             seed=self.buffer_seed,
         )
         self._train_rounds = 0
-        self._pending: dict[str, list[torch.Tensor]] = {}
+        self._pending: dict[str, _MetricQueue] = {}
         self._next_log = self.config.log_interval
 
     # --- hooks --------------------------------------------------------------------------
@@ -58,9 +83,22 @@ class OffPolicyAgent(Agent):
     def _on_episode_end(self, done: np.ndarray) -> None:
         """Called with the mask of envs whose episode just ended (noise resets)."""
 
-    def _log_metric(self, name: str, value: torch.Tensor) -> None:
-        """Queue a detached scalar tensor; averaged and synced only at logging time."""
-        self._pending.setdefault(name, []).append(value.detach())
+    def _log_metric(
+        self,
+        name: str,
+        value: torch.Tensor,
+        reduce: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    ) -> None:
+        """Queue one update's metric; averaged and synced only at logging time.
+
+        `value` is a scalar tensor, or any tensor with `reduce` mapping it to one: the
+        reduction then runs in batches off the update path (a loss computed only to be
+        logged costs ops every update).
+        """
+        queue = self._pending.get(name)
+        if queue is None:
+            queue = self._pending[name] = _MetricQueue(reduce)
+        queue.add(value)
 
     # --- the loop -------------------------------------------------------------------------
 
@@ -116,9 +154,10 @@ class OffPolicyAgent(Agent):
 
     def _flush_metrics(self) -> None:
         extra: dict[str, Any] = {}
-        for name, values in self._pending.items():
-            if values:
-                extra[name] = torch.stack(values).mean().item()
+        for name, queue in self._pending.items():
+            mean = queue.mean()
+            if mean is not None:
+                extra[name] = mean.item()
         self._pending = {}
         self.logger.record(self._metrics_row(extra))
         interval = self.config.log_interval

@@ -121,6 +121,7 @@ class Adam:
         self.exp_avg_sq = torch.zeros_like(flat.data)
         # float32 step counter on the parameters' device, as the fused kernel wants it.
         self.step_count = torch.zeros((), dtype=torch.float32, device=flat.data.device)
+        self._one = torch.ones((), device=flat.data.device)  # add_(1) would convert a scalar
         self._fused = _fused_adam_available(flat.data.device)
 
     def zero_grad(self) -> None:
@@ -130,7 +131,7 @@ class Adam:
     def step(self) -> None:
         self.flat.check()
         beta1, beta2 = self.betas
-        self.step_count.add_(1)
+        self.step_count.add_(self._one)
         if self._fused:
             torch._fused_adam_(
                 [self.flat.data], [self.flat.grad], [self.exp_avg], [self.exp_avg_sq], [],

@@ -164,14 +164,22 @@ class EnvStepper:
         return out
 
     def _track_episodes(self, step: Step) -> None:
-        valid = step.valid
-        self.episode_return[valid] += step.rewards[valid]
-        self.episode_length[valid] += 1
-        done = step.done
-        if not done.any():
-            return
-        final_infos = step.infos.get("final_info", step.infos) if self.is_vector else None
-        for i in np.flatnonzero(done):
+        if self.is_vector:
+            valid = step.valid
+            self.episode_return[valid] += step.rewards[valid]
+            self.episode_length[valid] += 1
+            done = step.done
+            if not done.any():
+                return
+            ended = np.flatnonzero(done)
+            final_infos = step.infos.get("final_info", step.infos)
+        else:  # one env: scalar work, this runs every step
+            self.episode_return[0] += step.rewards[0]
+            self.episode_length[0] += 1
+            if not (step.terminated[0] or step.truncated[0]):
+                return
+            ended, final_infos = [0], None
+        for i in ended:
             if final_infos is None:
                 info = {
                     k: v.item() if isinstance(v, np.generic) else v for k, v in step.infos.items()
@@ -188,8 +196,8 @@ class EnvStepper:
                 }
             )
             self.num_episodes += 1
-        self.episode_return[done] = 0.0
-        self.episode_length[done] = 0
+            self.episode_return[i] = 0.0
+            self.episode_length[i] = 0
 
     @property
     def at_episode_boundary(self) -> bool:

@@ -81,30 +81,37 @@ def test_unsupported_networks_fall_back_to_autograd():
 @pytest.mark.parametrize("cls", [TD3, DDPG])
 def test_training_with_hand_written_gradients_equals_autograd(cls):
     extra = {} if cls is TD3 else {"batch_norm": False, "critic_weight_decay": 0.0}
-    params = []
+    params, rows = [], []
     for manual in (True, False):
         agent = cls(
             gym.make("Pendulum-v1"), seed=3, device="cpu", actor_hidden=(16, 16),
             critic_hidden=(16, 16), batch_size=24, learning_starts=100, max_grad_norm=5.0,
-            **extra,
+            log_interval=150, **extra,
         )  # fmt: skip
         agent.manual_backward = manual
         agent.learn(400)
         params.append(torch.cat([agent._actor_flat.data, agent._critic_flat.data]).clone())
+        rows.append(agent.history[-1])
     torch.testing.assert_close(params[0], params[1], rtol=1e-5, atol=1e-6)
+    for key in ("critic_loss", "actor_loss", "q_mean"):  # the logged metrics agree too
+        assert rows[0][key] == pytest.approx(rows[1][key], rel=1e-5), key
 
 
 @pytest.mark.parametrize("double", [True, False])
 @pytest.mark.parametrize("loss", ["huber", "mse"])
 def test_dqn_hand_written_gradients_equal_autograd(double, loss):
-    params = []
+    params, rows = [], []
     for manual in (True, False):
         agent = DQN(
             gym.make("CartPole-v1"), seed=0, device="cpu", hidden=(16, 16), batch_size=20,
             learning_starts=50, train_freq=1, double=double, loss=loss, max_grad_norm=1.0,
+            log_interval=100,
         )  # fmt: skip
         agent.manual_backward = manual
         agent.learn(300)
         params.append(agent.optimizer.flat.data.clone())
+        rows.append(agent.history[-1])
     torch.testing.assert_close(params[0], params[1], rtol=1e-5, atol=1e-6)
+    for key in ("loss", "q_mean"):
+        assert rows[0][key] == pytest.approx(rows[1][key], rel=1e-4), key
     assert not DQN("CartPole-v1", seed=0, dueling=True).manual_backward
