@@ -56,6 +56,17 @@ def _manual_activation(module: nn.Module):
 _IN_PLACE = {torch.relu: torch.relu_, torch.tanh: torch.tanh_}
 
 
+def _grad_of(param: torch.Tensor) -> torch.Tensor:
+    """The .grad a hand-written backward writes into (out=None would drop it silently)."""
+    grad = param.grad
+    if grad is None:
+        raise RuntimeError(
+            "backward_cached writes into existing .grad tensors; build rlcore.optim.Adam "
+            "(or FlatParameters) for this module first"
+        )
+    return grad
+
+
 class MLP(nn.Sequential):
     """Linear layers with an activation between them (and optional BatchNorm after each hidden).
 
@@ -145,8 +156,8 @@ class MLP(nn.Sequential):
         grad = grad_out
         for i in range(len(self._plan) - 1, -1, -1):
             weight, bias, _ = self._plan[i]
-            torch.mm(grad.t(), inputs[i], out=weight.grad)
-            torch.sum(grad, 0, out=bias.grad)
+            torch.mm(grad.t(), inputs[i], out=_grad_of(weight))
+            torch.sum(grad, 0, out=_grad_of(bias))
             if i > 0:
                 grad = _activation_backward(grad.mm(weight), inputs[i], self._plan[i - 1][2][0])
 
@@ -390,8 +401,8 @@ class EnsembleCritic(nn.Module):
         grad = grad_q.unsqueeze(-1)
         for i in range(len(layers) - 1, -1, -1):
             layer = layers[i]
-            torch.bmm(inputs[i].transpose(1, 2), grad, out=layer.weight.grad)
-            torch.sum(grad, 1, keepdim=True, out=layer.bias.grad)
+            torch.bmm(inputs[i].transpose(1, 2), grad, out=_grad_of(layer.weight))
+            torch.sum(grad, 1, keepdim=True, out=_grad_of(layer.bias))
             if i > 0:
                 grad = torch.bmm(grad, layer.weight.transpose(1, 2))
                 grad = _activation_backward(grad, inputs[i], act)

@@ -68,6 +68,13 @@ def test_q1_action_gradient_matches_autograd():
     torch.testing.assert_close(grad_action, act.grad, rtol=1e-5, atol=1e-6)
 
 
+def test_backward_without_gradient_buffers_is_refused():
+    net = MLP(3, (4,), 2)
+    out, inputs = net.forward_cached(torch.randn(5, 3))
+    with pytest.raises(RuntimeError, match=r"existing \.grad"):
+        net.backward_cached(inputs, torch.ones_like(out))
+
+
 def test_unsupported_networks_fall_back_to_autograd():
     assert MLP(3, (4,), 1).has_manual_backward()
     assert not MLP(3, (4,), 1, activation="elu").has_manual_backward()
