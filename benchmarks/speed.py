@@ -90,6 +90,7 @@ class Case:
     sb3: Callable[[int], object]
     start: int
     steps: int
+    target: float | None = None  # issue 6's ratio target, where it sets one
 
 
 def _td3_pair(hidden: int, batch: int, learning_starts: int):
@@ -220,15 +221,15 @@ def _dqn_pair(double: bool, total: int):
 def cases(quick: bool) -> list[Case]:
     small, large, dqn = (300, 150, 2000) if quick else (2000, 1000, 10_000)
     out = []
-    for h, steps in ((64, small), (256, large)):
+    for h, steps, target in ((64, small, 3.0), (256, large, 1.5)):
         ours, sb3 = _td3_pair(h, h, 1000)
-        out.append(Case(f"TD3 Pendulum [{h},{h}] batch {h}", ours, sb3, 1100, steps))
+        out.append(Case(f"TD3 Pendulum [{h},{h}] batch {h}", ours, sb3, 1100, steps, target))
         ours, sb3 = _ddpg_pair(h, h, 1000)
         out.append(Case(f"DDPG Pendulum [{h},{h}] batch {h}", ours, sb3, 1100, steps))
     for double in (True, False):
         ours, sb3 = _dqn_pair(double, 1000 + dqn)
         label = "Double DQN" if double else "DQN (double=False)"
-        out.append(Case(f"{label} CartPole, SB3 defaults", ours, sb3, 1000, dqn))
+        out.append(Case(f"{label} CartPole, SB3 defaults", ours, sb3, 1000, dqn, 2.0))
     return out
 
 
@@ -315,6 +316,7 @@ def run(quick: bool, repeats: int) -> dict:
             "sb3_steps_per_s": sb3,
             "ours_median": statistics.median(ours),
             "sb3_median": statistics.median(sb3),
+            "target": case.target,
         }
         row["ratio"] = row["ours_median"] / row["sb3_median"]
         results["cases"].append(row)
@@ -341,6 +343,7 @@ def run(quick: bool, repeats: int) -> dict:
                 "floor_ms": floor_ms,
                 "update_ms": update_ms,
                 "update_over_floor": update_ms / floor_ms,
+                "target": 1.5 if h == 256 else None,
                 "gflops_samples": gflops,
                 "update_ms_samples": times,
             }
@@ -353,6 +356,15 @@ def run(quick: bool, repeats: int) -> dict:
     results["floor"] = floors
     results["machine"]["loadavg_end"] = os.getloadavg()
     return results
+
+
+def _verdict(row: dict, sense: str) -> str:
+    target = row.get("target")
+    if target is None:
+        return ""
+    value = row["ratio"] if sense == ">=" else row["update_over_floor"]
+    met = value >= target if sense == ">=" else value <= target
+    return f"{sense} {target:g}x: {'met' if met else 'not met'}"
 
 
 def markdown(results: dict, command: str) -> str:
@@ -368,26 +380,28 @@ def markdown(results: dict, command: str) -> str:
         f"Each case: {results['repeats']} alternating runs per side (ours, SB3, ours, ...); "
         "medians of steady-state steps/s over the timed window after learning_starts.",
         "",
-        "| case | timed steps | rlcore steps/s | SB3 steps/s | ratio |",
-        "| --- | ---: | ---: | ---: | ---: |",
+        "| case | timed steps | rlcore steps/s | SB3 steps/s | ratio | target |",
+        "| --- | ---: | ---: | ---: | ---: | --- |",
     ]
     for row in results["cases"]:
         lines.append(
             f"| {row['case']} | {row['timed_steps']} | {row['ours_median']:.1f} | "
-            f"{row['sb3_median']:.1f} | {row['ratio']:.2f}x |"
+            f"{row['sb3_median']:.1f} | {row['ratio']:.2f}x | {_verdict(row, '>=')} |"
         )
     lines += [
         "",
         "FLOP floor of one TD3 update (formula: `benchmarks.speed.td3_flops`; throughput of "
         "`torch.mm` at (B x h) @ (h x h), 1 thread, measured in the same run):",
         "",
-        "| regime | MFLOP / update | matmul GFLOP/s | floor ms | our update ms | update / floor |",
-        "| --- | ---: | ---: | ---: | ---: | ---: |",
+        "| regime | MFLOP / update | matmul GFLOP/s | floor ms | our update ms | update / floor "
+        "| target |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | --- |",
     ]
     for f in results["floor"]:
         lines.append(
             f"| {f['regime']} | {f['mflop_per_update']:.1f} | {f['matmul_gflops_1thread']:.1f} | "
-            f"{f['floor_ms']:.3f} | {f['update_ms']:.3f} | {f['update_over_floor']:.2f}x |"
+            f"{f['floor_ms']:.3f} | {f['update_ms']:.3f} | {f['update_over_floor']:.2f}x | "
+            f"{_verdict(f, '<=')} |"
         )
     return "\n".join(lines) + "\n"
 
