@@ -293,6 +293,14 @@ def _run_all(tasks: list, workers: int):
         yield from pool.imap_unordered(_run_task, tasks)
 
 
+def _verdict(ours: float, sb3: float) -> str:
+    """yes / no / tie (equal to 1e-6: before learning starts both libraries evaluate the
+    same initial policy, since both seed torch's initialiser with the run's seed)."""
+    if np.isclose(ours, sb3, rtol=1e-6, atol=0.0):
+        return "tie"
+    return "yes" if ours > sb3 else "no"
+
+
 def _report_pair(key: str, pair: Pair, curves: dict[str, np.ndarray], fig_name: str) -> list[str]:
     bands = {label: aggregate_curves(a, statistic="iqm") for label, a in curves.items()}
     labels = list(curves)
@@ -313,14 +321,12 @@ def _report_pair(key: str, pair: Pair, curves: dict[str, np.ndarray], fig_name: 
             f"{bands[label].center[i]:.1f} [{bands[label].low[i]:.1f}, {bands[label].high[i]:.1f}]"
             for label in labels
         ]
-        verdicts = [
-            "yes" if bands[label].center[i] >= bands[sb3].center[i] else "no" for label in ours
-        ]
+        verdicts = [_verdict(bands[label].center[i], bands[sb3].center[i]) for label in ours]
         lines.append(f"| {step} | " + " | ".join(cells) + " | " + " | ".join(verdicts) + " |")
     lines.append("")
     for label in ours:
         o, b = bands[label], bands[sb3]
-        at_least = int(np.sum(o.center >= b.center))
+        at_least = sum(_verdict(x, y) != "no" for x, y in zip(o.center, b.center, strict=True))
         overlap = int(np.sum((o.low <= b.high) & (b.low <= o.high)))
         lines.append(
             f"- {label}: IQM >= SB3 at {at_least} of {len(pair.checkpoints)} checkpoints; "
@@ -339,6 +345,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval-episodes", type=int, default=None, help="default 10 (quick 5)")
     parser.add_argument("--workers", type=int, default=2, help="parallel runs (default 2)")
     parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument(
+        "--report-only", action="store_true", help="redraw figures and tables from the JSON"
+    )
     args = parser.parse_args(argv)
     seeds = args.seeds or (2 if args.quick else 5)
     episodes = args.eval_episodes or (5 if args.quick else 10)
@@ -350,6 +359,12 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     stem = "sample_efficiency_quick" if args.quick else "sample_efficiency"
+    if args.report_only:
+        saved = out / f"{stem}.json"
+        if not saved.exists():
+            parser.error(f"--report-only: {saved} does not exist (run the benchmark first)")
+        write_report(json.loads(saved.read_text()), out, stem, args.quick)
+        return
     command = "python -m benchmarks.sample_efficiency" + (" --quick" if args.quick else "")
     if args.seeds:
         command += f" --seeds {args.seeds}"
@@ -378,36 +393,44 @@ def main(argv: list[str] | None = None) -> None:
         "seeds": seeds,
         "eval_episodes": episodes,
         "workers": args.workers,
+        "torch": torch.__version__,
         "wall_seconds": time.perf_counter() - t0,
         "pairs": {},
     }
-    lines = [
-        "# Sample efficiency: rlcore vs Stable-Baselines3 (rl-baselines3-zoo hyperparameters)",
-        "",
-        f"Command: `{command}`; {seeds} seeds per side, {episodes} deterministic evaluation "
-        "episodes per checkpoint; IQM over seeds with 95% percentile-bootstrap intervals. "
-        f"torch {torch.__version__}, {args.workers} worker process(es) with one thread each; "
-        f"{results['wall_seconds'] / 60:.0f} min wall.",
-        "",
-    ]
     for key in keys:
         pair = pairs[key]
-        curves = {
-            label: np.asarray([got[(key, label, seed)] for seed in range(seeds)])
-            for label in pair.sides
-        }
-        fig_path = out / "figures" / f"{stem}_{key}.png"
-        figure(pair, curves, fig_path)
-        bands = {label: aggregate_curves(a, statistic="iqm") for label, a in curves.items()}
+        curves = [[got[(key, label, seed)] for seed in range(seeds)] for label in pair.sides]
         results["pairs"][key] = {
             "name": pair.name,
             "checkpoints": pair.checkpoints,
-            "curves": {label: a.tolist() for label, a in curves.items()},
-            "iqm": {label: b.center.tolist() for label, b in bands.items()},
-            "ci_low": {label: b.low.tolist() for label, b in bands.items()},
-            "ci_high": {label: b.high.tolist() for label, b in bands.items()},
+            "curves": dict(zip(pair.sides, curves, strict=True)),
             "cpu_seconds_of_runs": seconds[key],
         }
+    write_report(results, out, stem, args.quick)
+
+
+def write_report(results: dict, out: Path, stem: str, quick: bool) -> None:
+    """Figures, {stem}.json (with IQM bands) and {stem}.md from the runs' curves."""
+    pairs = make_pairs(quick)
+    lines = [
+        "# Sample efficiency: rlcore vs Stable-Baselines3 (rl-baselines3-zoo hyperparameters)",
+        "",
+        f"Command: `{results['command']}`; {results['seeds']} seeds per side, "
+        f"{results['eval_episodes']} deterministic evaluation episodes per checkpoint; IQM over "
+        f"seeds with 95% percentile-bootstrap intervals. torch {results['torch']}, "
+        f"{results['workers']} worker process(es) with one thread each; "
+        f"{results['wall_seconds'] / 60:.0f} min wall.",
+        "",
+    ]
+    for key, saved in results["pairs"].items():
+        pair = pairs[key]
+        curves = {label: np.asarray(c) for label, c in saved["curves"].items()}
+        fig_path = out / "figures" / f"{stem}_{key}.png"
+        figure(pair, curves, fig_path)
+        bands = {label: aggregate_curves(a, statistic="iqm") for label, a in curves.items()}
+        saved["iqm"] = {label: b.center.tolist() for label, b in bands.items()}
+        saved["ci_low"] = {label: b.low.tolist() for label, b in bands.items()}
+        saved["ci_high"] = {label: b.high.tolist() for label, b in bands.items()}
         lines += _report_pair(key, pair, curves, fig_path.name)
     (out / f"{stem}.json").write_text(json.dumps(results, indent=2))
     (out / f"{stem}.md").write_text("\n".join(lines))

@@ -227,9 +227,12 @@ class Agent:
             ),
             checkpoint_every=checkpoint_every,
         )
+        flushing = self.config.flush_denormal and torch.set_flush_denormal(True)
         try:
             self._learn_loop(self._session)
         finally:
+            if flushing:
+                torch.set_flush_denormal(False)
             self._session.progress.close(self.num_timesteps - self._session.start)
             self.logger.close()
         return self

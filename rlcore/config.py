@@ -116,6 +116,10 @@ class BaseConfig:
     max_grad_norm: float | None = None
     log_interval: int = 1000
     """Timesteps between rows of `agent.history`."""
+    flush_denormal: bool = True
+    """learn() runs with `torch.set_flush_denormal(True)` (subnormal floats read and written
+    as zero; x86/ARM CPUs) and sets it back to False, PyTorch's default, when it returns.
+    Subnormals in Adam's second-moment estimates made its step ~1.7x slower here."""
 
     def __post_init__(self) -> None:
         # Normalise list-valued fields to tuples so configs are hashable and JSON round-trips.
@@ -130,6 +134,7 @@ class BaseConfig:
         if self.max_grad_norm is not None:
             check_range(self, "max_grad_norm", 0.0, None, low_open=True)
         check_range(self, "log_interval", 1, None, integer=True)
+        check_choice(self, "flush_denormal", (True, False))
 
     def replace(self, **changes: Any):
         """A copy with some fields changed (validated); unknown names raise TypeError."""

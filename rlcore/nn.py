@@ -37,15 +37,17 @@ def _uniform_(layer: nn.Linear, bound: float) -> None:
 # a graph or running its engine (which costs more than the matmuls for small networks).
 # tests/test_manual_backward.py checks every one against autograd.
 
-_threshold_backward = torch.ops.aten.threshold_backward.default
+_threshold_backward_into = torch.ops.aten.threshold_backward.grad_input
 _tanh_backward = torch.ops.aten.tanh_backward.default
+_tanh_backward_into = torch.ops.aten.tanh_backward.grad_input
 
 
-def _activation_backward(grad: torch.Tensor, out: torch.Tensor, fn) -> torch.Tensor:
-    """Gradient through relu or tanh, from the activation's output."""
+def _activation_backward_(grad: torch.Tensor, out: torch.Tensor, fn) -> torch.Tensor:
+    """Gradient through relu or tanh from the activation's output, written into `grad`
+    (always a fresh matmul result here: no new tensor)."""
     if fn is torch.relu:
-        return _threshold_backward(grad, out, 0)
-    return _tanh_backward(grad, out)
+        return _threshold_backward_into(grad, out, 0, grad_input=grad)
+    return _tanh_backward_into(grad, out, grad_input=grad)
 
 
 def _manual_activation(module: nn.Module):
@@ -159,7 +161,7 @@ class MLP(nn.Sequential):
             torch.mm(grad.t(), inputs[i], out=_grad_of(weight))
             torch.sum(grad, 0, out=_grad_of(bias))
             if i > 0:
-                grad = _activation_backward(grad.mm(weight), inputs[i], self._plan[i - 1][2][0])
+                grad = _activation_backward_(grad.mm(weight), inputs[i], self._plan[i - 1][2][0])
 
 
 class QNetwork(nn.Module):
@@ -405,7 +407,7 @@ class EnsembleCritic(nn.Module):
             torch.sum(grad, 1, keepdim=True, out=_grad_of(layer.bias))
             if i > 0:
                 grad = torch.bmm(grad, layer.weight.transpose(1, 2))
-                grad = _activation_backward(grad, inputs[i], act)
+                grad = _activation_backward_(grad, inputs[i], act)
 
     @torch.no_grad()
     def q1_action_grad(
@@ -427,7 +429,7 @@ class EnsembleCritic(nn.Module):
         for i in range(len(layers) - 1, -1, -1):
             grad = grad.mm(layers[i].weight[0].t())
             if i > 0:
-                grad = _activation_backward(grad, inputs[i], act)
+                grad = _activation_backward_(grad, inputs[i], act)
         return q1, grad[:, obs.shape[1] :]
 
 

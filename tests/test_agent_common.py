@@ -112,6 +112,24 @@ def test_learn_counts_across_calls_and_logs(tmp_path):
     assert len((tmp_path / "episodes.csv").read_text().splitlines()) == 1 + 2  # 2 episodes of 200
 
 
+def _subnormal_survives() -> bool:
+    return float(torch.tensor(1e-40) * 1.0) > 0.0  # 1e-40 is subnormal in float32
+
+
+def test_learn_flushes_subnormals_only_while_it_runs():
+    if not torch.set_flush_denormal(True):
+        pytest.skip("this CPU cannot flush subnormals")
+    torch.set_flush_denormal(False)
+    inside = []
+    make(DQN).learn(3, callback=lambda a: inside.append(_subnormal_survives()))
+    assert inside == [False, False, False]
+    assert _subnormal_survives()  # PyTorch's default again
+    make(DQN, flush_denormal=False).learn(
+        2, callback=lambda a: inside.append(_subnormal_survives())
+    )
+    assert inside[3:] == [True, True]
+
+
 def test_callback_can_stop_training():
     agent = make(TD3)
     agent.learn(1000, callback=lambda a: a.num_timesteps < 30)
