@@ -274,11 +274,16 @@ def update_time_ms(hidden: int, batch: int, updates: int) -> float:
     """Wall time of one `TD3._train(1)` (sample, critic step, every 2nd an actor step)."""
     agent = _td3_pair(hidden, batch, 1000)[0](0)
     agent.learn(1100)
-    agent._train(20)
-    t0 = time.perf_counter()
-    for _ in range(updates):
-        agent._train(1)
-    return (time.perf_counter() - t0) / updates * 1e3
+    # As inside learn(): subnormals flushed while training (TD3Config.flush_denormal).
+    torch.set_flush_denormal(agent.config.flush_denormal)
+    try:
+        agent._train(20)
+        t0 = time.perf_counter()
+        for _ in range(updates):
+            agent._train(1)
+        return (time.perf_counter() - t0) / updates * 1e3
+    finally:
+        torch.set_flush_denormal(False)
 
 
 # --- driver ---------------------------------------------------------------------------------
