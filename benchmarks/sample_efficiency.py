@@ -90,19 +90,24 @@ def make_pairs(quick: bool) -> dict[str, Pair]:
             **common,
         )
 
-    def td3_sb3(seed):
-        from stable_baselines3 import TD3 as SB3TD3
+    def sb3_pendulum(algorithm: str):
+        """SB3's TD3 or DDPG with the same zoo settings (SB3's DDPG is TD3 with one critic)."""
 
-        return SB3TD3(
-            "MlpPolicy",
-            gym.make("Pendulum-v1"),
-            learning_rate=1e-3,
-            action_noise=_noise(),
-            policy_kwargs={"net_arch": [400, 300]},
-            seed=seed,
-            device="cpu",
-            **common,
-        )
+        def make(seed):
+            import stable_baselines3
+
+            return getattr(stable_baselines3, algorithm)(
+                "MlpPolicy",
+                gym.make("Pendulum-v1"),
+                learning_rate=1e-3,
+                action_noise=_noise(),
+                policy_kwargs={"net_arch": [400, 300]},
+                seed=seed,
+                device="cpu",
+                **common,
+            )
+
+        return make
 
     def ddpg_ours(seed):
         return DDPG(
@@ -118,20 +123,6 @@ def make_pairs(quick: bool) -> dict[str, Pair]:
             batch_norm=False,
             critic_weight_decay=0.0,
             final_layer_init=None,
-            **common,
-        )
-
-    def ddpg_sb3(seed):
-        from stable_baselines3 import DDPG as SB3DDPG
-
-        return SB3DDPG(
-            "MlpPolicy",
-            gym.make("Pendulum-v1"),
-            learning_rate=1e-3,
-            action_noise=_noise(),
-            policy_kwargs={"net_arch": [400, 300]},
-            seed=seed,
-            device="cpu",
             **common,
         )
 
@@ -186,14 +177,14 @@ def make_pairs(quick: bool) -> dict[str, Pair]:
             "Pendulum-v1",
             pend_total,
             pend_points,
-            {"rlcore": ("rlcore", td3_ours), "SB3": ("sb3", td3_sb3)},
+            {"rlcore": ("rlcore", td3_ours), "SB3": ("sb3", sb3_pendulum("TD3"))},
         ),
         "ddpg": Pair(
             "DDPG Pendulum-v1",
             "Pendulum-v1",
             pend_total,
             pend_points,
-            {"rlcore": ("rlcore", ddpg_ours), "SB3": ("sb3", ddpg_sb3)},
+            {"rlcore": ("rlcore", ddpg_ours), "SB3": ("sb3", sb3_pendulum("DDPG"))},
         ),
         "dqn": Pair(
             "DQN CartPole-v1",

@@ -85,6 +85,7 @@ class Agent:
         self.buffer_seed = int(buffer_ss.generate_state(1)[0])
         self.num_timesteps = 0
         self.num_updates = 0
+        self._consts: dict[float, torch.Tensor] = {}  # see _const()
         self.logger = MetricsLogger()
         self._stepper: EnvStepper | None = None
         self._session: _Session | None = None
@@ -137,10 +138,10 @@ class Agent:
     def _const(self, value: float) -> torch.Tensor:
         """`value` as a cached 0-dim float32 tensor on the agent's device. A Python float
         meeting a tensor costs a conversion op on every use, which small updates notice."""
-        cache = self.__dict__.setdefault("_consts", {})
-        tensor = cache.get(value)
+        tensor = self._consts.get(value)
         if tensor is None:
-            tensor = cache[value] = torch.tensor(value, dtype=torch.float32, device=self.device)
+            tensor = torch.tensor(value, dtype=torch.float32, device=self.device)
+            self._consts[value] = tensor
         return tensor
 
     def obs_to_tensor(self, obs: np.ndarray) -> torch.Tensor:

@@ -50,9 +50,12 @@ def _activation_backward_(grad: torch.Tensor, out: torch.Tensor, fn) -> torch.Te
     return _tanh_backward_into(grad, out, grad_input=grad)
 
 
+_FUNCTIONAL_ACTIVATIONS = {nn.ReLU: torch.relu, nn.Tanh: torch.tanh}  # those with a fast path
+
+
 def _manual_activation(module: nn.Module):
     """torch.relu / torch.tanh for an nn.ReLU / nn.Tanh module, else None (no fast path)."""
-    return {nn.ReLU: torch.relu, nn.Tanh: torch.tanh}.get(type(module))
+    return _FUNCTIONAL_ACTIVATIONS.get(type(module))
 
 
 _IN_PLACE = {torch.relu: torch.relu_, torch.tanh: torch.tanh_}
@@ -108,23 +111,26 @@ class MLP(nn.Sequential):
     def _build_plan(self) -> list:
         """(weight, bias, then-fn) per Linear: calling F.linear on cached parameters skips
         nn.Module.__call__, which costs as much as the matmul itself for small nets."""
-        fast = {nn.ReLU: torch.relu, nn.Tanh: torch.tanh}
         plan: list = []
         for layer in self:
             if isinstance(layer, nn.Linear):
                 plan.append([layer.weight, layer.bias, []])
             else:
-                plan[-1][2].append(fast.get(type(layer), layer))
+                plan[-1][2].append(_FUNCTIONAL_ACTIVATIONS.get(type(layer), layer))
         return plan
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self._run(x, None)
 
-    def _run(self, x: torch.Tensor, inputs: list[torch.Tensor] | None) -> torch.Tensor:
+    @property
+    def plan(self) -> list:
         if self._plan is None:
             self._plan = self._build_plan()
+        return self._plan
+
+    def _run(self, x: torch.Tensor, inputs: list[torch.Tensor] | None) -> torch.Tensor:
         in_place = not torch.is_grad_enabled()  # activations overwrite the fresh matmul output
-        for weight, bias, then in self._plan:
+        for weight, bias, then in self.plan:
             if inputs is not None:
                 inputs.append(x)
             x = F.linear(x, weight, bias)
@@ -134,12 +140,10 @@ class MLP(nn.Sequential):
 
     def has_manual_backward(self) -> bool:
         """True when backward_cached() covers this net: Linear layers, ReLU or Tanh between."""
-        if self._plan is None:
-            self._plan = self._build_plan()
+        plan = self.plan
         return all(
-            len(then) == (1 if i < len(self._plan) - 1 else 0)
-            and all(fn in (torch.relu, torch.tanh) for fn in then)
-            for i, (_, _, then) in enumerate(self._plan)
+            len(then) == (1 if i < len(plan) - 1 else 0) and all(fn in _IN_PLACE for fn in then)
+            for i, (_, _, then) in enumerate(plan)
         )
 
     def forward_cached(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
@@ -155,13 +159,14 @@ class MLP(nn.Sequential):
 
         Overwrites the gradients (no accumulation). Needs has_manual_backward().
         """
+        plan = self.plan
         grad = grad_out
-        for i in range(len(self._plan) - 1, -1, -1):
-            weight, bias, _ = self._plan[i]
+        for i in range(len(plan) - 1, -1, -1):
+            weight, bias, _ = plan[i]
             torch.mm(grad.t(), inputs[i], out=_grad_of(weight))
             torch.sum(grad, 0, out=_grad_of(bias))
             if i > 0:
-                grad = _activation_backward_(grad.mm(weight), inputs[i], self._plan[i - 1][2][0])
+                grad = _activation_backward_(grad.mm(weight), inputs[i], plan[i - 1][2][0])
 
 
 class QNetwork(nn.Module):
