@@ -13,14 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import envs  # noqa: F401  (registers the ids)
-from envs.robonav.core import (
-    DT,
-    GRID_GOALS,
-    LINEAR_VEL,
-    STAGE4_GOALS,
-    RoboNavCore,
-    sample_goals,
-)
+from envs.robonav.constants import DT, LINEAR_VEL, STAGE4_GOALS
+from envs.robonav.core import RoboNavCore
 from envs.robonav.geometry import (
     STAGE2_RADIUS,
     BoxCaster,
@@ -30,6 +24,7 @@ from envs.robonav.geometry import (
     cast_circles_opposed,
     nearest_circle,
 )
+from envs.robonav.goals import GRID_GOALS, sample_goals
 
 IDS = [f"rlcore/RoboNav-Stage{s}-v0" for s in (1, 2, 3, 4)]
 HALF = 1.85  # free half-width of the stage 1-3 arena
@@ -324,7 +319,7 @@ def test_committed_trials_match_the_generator() -> None:
     from envs.robonav.trials import TRIALS_PATH, dump, generate_all
 
     assert TRIALS_PATH.read_text() == dump(generate_all()), (
-        "regenerate: python -m envs.robonav.trials"
+        "regenerate: python -m experiments.robonav_trials trials"
     )
     data = json.loads(TRIALS_PATH.read_text())
     for stage in ("1", "2", "3", "4"):
@@ -333,10 +328,10 @@ def test_committed_trials_match_the_generator() -> None:
 
 
 def _assert_planner_reaches_all_goals(stage: int, n_trials: int | None) -> None:
-    from envs.robonav.planner import run_trials
     from envs.robonav.trials import load_trials
+    from experiments.robonav_trials import run_trials
 
-    results = run_trials(stage, load_trials(stage)[:n_trials])
+    results = run_trials(stage, "planner", load_trials(stage)[:n_trials])
     for i, r in enumerate(results):
         assert r["success"], f"stage {stage} trial {i}: {r['goals_reached']}/5 goals, {r}"
 

@@ -13,6 +13,27 @@ import gymnasium as gym
 import numpy as np
 
 from envs.batched import BatchedCore
+from envs.robonav.constants import (
+    BEAM_ANGLES,
+    BURGER_MAX_V,
+    BURGER_MAX_W,
+    COLLISION_RANGE,
+    COLLISION_REWARD,
+    DEFAULT_MAX_STEPS,
+    DISCRETE_W,
+    DT,
+    GOAL_RADIUS,
+    GOAL_REWARD,
+    LINEAR_VEL,
+    MAX_W_CONTINUOUS,
+    N_BEAMS,
+    RANGE_MAX,
+    RANGE_MIN,
+    SPAWN,
+    STAGE3_OMEGA,
+    STAGE4_SPEED,
+    wrap_angle,
+)
 from envs.robonav.geometry import (
     STAGE2_CYLINDERS,
     STAGE2_RADIUS,
@@ -24,91 +45,14 @@ from envs.robonav.geometry import (
     cast_circles_opposed,
     nearest_circle,
 )
+from envs.robonav.goals import sample_goals
 
-DT = 0.2  # one step = one 5 Hz LiDAR scan
-LINEAR_VEL = 0.15  # ROBOTIS/RoboNav fixed forward speed
-N_BEAMS = 24
-BEAM_ANGLES = np.arange(N_BEAMS) * (2 * np.pi / N_BEAMS)  # beam i at i*15 deg CCW
-_BEAM_ANGLES_WRAPPED = (BEAM_ANGLES + np.pi) % (2 * np.pi) - np.pi
+_BEAM_ANGLES_WRAPPED = wrap_angle(BEAM_ANGLES)
 _HALF_COS = np.cos(BEAM_ANGLES[: N_BEAMS // 2]).astype(np.float32)
 _HALF_SIN = np.sin(BEAM_ANGLES[: N_BEAMS // 2]).astype(np.float32)
-RANGE_MIN, RANGE_MAX = 0.12, 3.5
-COLLISION_RANGE = 0.13
-GOAL_RADIUS = 0.2
-DISCRETE_W = np.array([1.5, 0.75, 0.0, -0.75, -1.5])  # (2 - a) * 0.75, env_specs A.2
 _DISCRETE_SINC = np.sinc(DISCRETE_W * (DT / 2) / np.pi)  # sinc(w DT / 2) per discrete action
-MAX_W_CONTINUOUS = 2.0
-BURGER_MAX_V, BURGER_MAX_W = 0.22, 2.84
-STAGE3_OMEGA = 0.5  # rad/s, rotating cross
-STAGE4_SPEED = 0.13  # m/s along the waypoint loops (ROBOTIS: ~0.07-0.19, env_specs A.6)
-COLLISION_REWARD = {1: -200.0, 2: -150.0, 3: -150.0, 4: -500.0}
-GOAL_REWARD = {1: 200.0, 2: 200.0, 3: 200.0, 4: 1000.0}
-SPAWN = {1: (0.0, 0.0, 0.0), 2: (0.0, 0.0, 0.0), 3: (0.0, 0.0, 0.0), 4: (-0.7, 0.0, 0.0)}
-# Stage 4 goal list (respawnGoal.py); stages 1-3 use a 0.1 m grid on [-1.2, 1.2]^2.
-STAGE4_GOALS = np.array(
-    [
-        [0.6, 0.0], [1.9, -0.5], [0.5, -1.9], [0.2, 1.5], [-0.8, -0.9], [-1.0, 1.0],
-        [-1.9, 1.1], [0.5, -1.5], [2.0, 1.5], [0.5, 1.8], [0.0, -1.0], [-0.1, 1.6],
-        [-2.0, -0.8],
-    ]
-)  # fmt: skip
-DEFAULT_MAX_STEPS = {"discrete": 1200, "continuous": 2000, "twist": 2000}  # RoboNav timeouts
 TRAIL_LEN = 2000
 MOTION_TABLE = 4096  # tabulated steps of the deterministic cylinder motions
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Wrap angles into [-pi, pi)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
-def _grid_goal_points() -> np.ndarray:
-    """Stage 1-3 goal grid minus the 0.4 m boxes around (+-0.6, +-0.6) and (0, 0).
-
-    Done in integer tenths so the `<= 0.4` boundary is exact, as in respawnGoal.py.
-    """
-    g = np.arange(-12, 13)
-    gx, gy = np.meshgrid(g, g, indexing="ij")
-    keep = np.ones(gx.shape, dtype=bool)
-    for ox, oy in ((6, 6), (6, -6), (-6, 6), (-6, -6), (0, 0)):
-        keep &= ~((np.abs(gx - ox) <= 4) & (np.abs(gy - oy) <= 4))
-    return np.stack([gx[keep], gy[keep]], axis=1) / 10.0
-
-
-GRID_GOALS = _grid_goal_points()
-
-
-def sample_goals(
-    stage: int, last: np.ndarray, last_index: np.ndarray, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """New goals (M, 2) and their list index (stage 4; -1 otherwise) by the ROBOTIS rules.
-
-    Stages 1-3: uniform over the grid points that are not in an obstacle box and not within
-    1 m in both x and y of the last goal (`last`, (M, 2)); that is exactly what the original
-    rejection loop samples. Stage 4: a list index different from the last one.
-    """
-    m = last.shape[0]
-    if stage == 4:
-        # Uniform over the indices != last: draw from the other 12 and skip over `last`.
-        n = len(STAGE4_GOALS)
-        has_last = last_index >= 0
-        idx = rng.integers(0, n - 1, m) if has_last.all() else rng.integers(0, n, m)
-        if has_last.any():
-            if not has_last.all():
-                idx = np.where(has_last, rng.integers(0, n - 1, m), idx)
-            idx = idx + (has_last & (idx >= last_index))
-        return STAGE4_GOALS[idx].astype(np.float64), idx
-    else:
-        points = GRID_GOALS
-        near = (np.abs(points[None, :, 0] - last[:, None, 0]) < 1 - 1e-9) & (
-            np.abs(points[None, :, 1] - last[:, None, 1]) < 1 - 1e-9
-        )
-        valid = ~near
-        valid[~valid.any(axis=1)] = True
-    cum = np.cumsum(valid, axis=1)
-    r = rng.random(m) * cum[:, -1]
-    idx = (cum > r[:, None]).argmax(axis=1)
-    return points[idx].astype(np.float64), np.full(m, -1)
 
 
 class RoboNavCore(BatchedCore):
@@ -156,6 +100,7 @@ class RoboNavCore(BatchedCore):
                 f"got {obstacle_motion!r}"
             )
         self.action_type = action_type
+        self.beam_angles = BEAM_ANGLES.copy()  # beam i points beam_angles[i] rad CCW of the heading
         self.goals_per_episode = goals_per_episode
         self.lidar_noise = float(lidar_noise)
         self.frame_stack = int(frame_stack)
@@ -511,6 +456,14 @@ class RoboNavCore(BatchedCore):
     def pose(self, index: int = 0) -> np.ndarray:
         """(x, y, yaw) of env `index`, the localisation a move_base stack has from AMCL."""
         return np.array([self.x[index], self.y[index], self.yaw[index]])
+
+    def goal_of(self, index: int = 0) -> np.ndarray:
+        """The current goal (x, y) of env `index`."""
+        return self.goal[index].copy()
+
+    def scan(self, index: int = 0) -> np.ndarray:
+        """The newest LiDAR ranges (N_BEAMS,) of env `index`, as the observation holds them."""
+        return self.ranges[index].astype(np.float64)
 
     def obstacles(self, index: int = 0) -> np.ndarray:
         """Current cylinders (C, 3) [x, y, r] of env `index`, moving ones included (for plots)."""

@@ -14,23 +14,19 @@ Pipeline per control step (5 Hz = one env step, `planner_frequency` 5 Hz):
    scored with path_distance_bias 32, goal_distance_bias 20, occdist_scale 0.02 and the
    forward point 0.325 m (dwa_planner.cpp), lethal if it brings the robot within its radius.
 
-Run `python -m envs.robonav.planner --stage 2` for the success rate, path length and
-clearance on the fixed trials.
+`experiments.robonav_trials` runs it over the evaluation trials
+(`python -m experiments.robonav_trials evaluate --stage 2`).
 """
 
 from __future__ import annotations
 
-import argparse
 import heapq
-import json
 import math
 from dataclasses import dataclass
-from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
-from envs.robonav.core import BEAM_ANGLES, DT, N_BEAMS, RANGE_MAX
+from envs.robonav.constants import BEAM_ANGLES, DT, N_BEAMS, RANGE_MAX
 from envs.robonav.geometry import BoxCaster, StaticMap, nearest_circle
 
 LETHAL = 253.0
@@ -73,11 +69,21 @@ class MoveBasePlanner:
     """
 
     def __init__(
-        self, static_map: StaticMap, config: PlannerConfig | None = None, frame_stack: int = 1
+        self,
+        static_map: StaticMap,
+        config: PlannerConfig | None = None,
+        frame_stack: int = 1,
+        beam_angles: np.ndarray | None = None,
     ) -> None:
         self.map = static_map
         self.cfg = config or PlannerConfig()
         self.frame_stack = frame_stack
+        # The env's LiDAR layout (`core.beam_angles`); the scan lies in the observation.
+        self.beam_angles = np.asarray(BEAM_ANGLES if beam_angles is None else beam_angles)
+        if self.beam_angles.shape != (N_BEAMS,):
+            raise ValueError(
+                f"beam_angles must have shape ({N_BEAMS},), got {self.beam_angles.shape}"
+            )
         self._walls = BoxCaster(static_map.bounds, static_map.boxes[4:])
         circ = static_map.circles
         self._cx, self._cy, self._cr = circ[:, 0][None], circ[:, 1][None], circ[:, 2]
@@ -116,7 +122,7 @@ class MoveBasePlanner:
         """LiDAR hit points (K, 2) within obstacle_range that the static map does not explain."""
         x, y, yaw = pose
         keep = ranges < min(self.cfg.obstacle_range, RANGE_MAX - 1e-3)
-        ang = yaw + BEAM_ANGLES[keep]
+        ang = yaw + self.beam_angles[keep]
         pts = np.stack([x + ranges[keep] * np.cos(ang), y + ranges[keep] * np.sin(ang)], axis=1)
         return pts[self._static_distance(pts[:, 0], pts[:, 1]) > 0.05]
 
@@ -275,97 +281,3 @@ class MoveBasePlanner:
             turn = math.atan2(local_goal[1] - y, local_goal[0] - x) - yaw
             self.v, self.w = 0.0, math.copysign(c.min_vel_theta, math.sin(turn))
         return np.array([self.v, self.w], dtype=np.float32)
-
-
-def run_trials(
-    stage: int,
-    trials: list[dict[str, Any]] | None = None,
-    max_steps: int = 1500,
-    config: PlannerConfig | None = None,
-    record: bool = False,
-) -> list[dict[str, Any]]:
-    """Run the planner on `trials` (default: the committed ones) of `stage`.
-
-    Returns one dict per trial: success (all goals reached, no collision), goals reached,
-    path_length (m), clearance (mean nearest-surface distance over the trial, m),
-    min_clearance, steps, collision, and the trajectory when `record`.
-    """
-    from envs.robonav.trials import load_trials
-
-    trials = load_trials(stage) if trials is None else trials
-    results = []
-    for trial in trials:
-        env = gym.make(
-            f"rlcore/RoboNav-Stage{stage}-v0",
-            action_type="twist",
-            goals_per_episode=len(trial["goals"]),
-            max_steps=max_steps,
-        )
-        core = env.unwrapped.core
-        planner = MoveBasePlanner(core.static_map(), config)
-        obs, _ = env.reset(seed=0, options={"start": trial["start"], "goals": trial["goals"]})
-        traj = [core.pose(0)[:2].copy()]
-        steps, done, info = 0, False, {}
-        while not done:
-            obs, _, terminated, truncated, info = env.step(planner.act(obs, core.pose(0)))
-            steps += 1
-            done = terminated or truncated
-            traj.append(core.pose(0)[:2].copy())
-        result = {
-            "success": bool(info["is_success"]),
-            "goals_reached": int(info["n_goals"]),
-            "collision": bool(info["collision"]),
-            "path_length": float(info["path_length"]),
-            "clearance": float(info["clearance"]),
-            "min_clearance": float(info["min_clearance"]),
-            "steps": steps,
-        }
-        if record:
-            result["trajectory"] = np.array(traj)
-        results.append(result)
-        env.close()
-    return results
-
-
-def summarize(results: list[dict[str, Any]]) -> dict[str, float]:
-    """Success rate (%), mean path length and mean clearance over trials, as RoboNav reports."""
-    won = [r["path_length"] for r in results if r["success"]]
-    return {
-        "success_rate": 100.0 * float(np.mean([r["success"] for r in results])),
-        "path_length": float(np.mean([r["path_length"] for r in results])),
-        "path_length_success": float(np.mean(won)) if won else float("nan"),
-        "clearance": float(np.mean([r["clearance"] for r in results])),
-        "min_clearance": float(np.mean([r["min_clearance"] for r in results])),
-        "goals_reached": float(np.mean([r["goals_reached"] for r in results])),
-    }
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description="move_base-like planner on the fixed trials")
-    parser.add_argument("--stage", type=int, nargs="+", default=[1, 2, 3, 4])
-    parser.add_argument("--trials", type=int, default=None, help="only the first N trials")
-    parser.add_argument("--json", action="store_true", help="print per-trial results as JSON")
-    args = parser.parse_args()
-    from envs.robonav.trials import load_trials
-
-    print(
-        "| stage | success % | path length (m) | path length, successes (m) | clearance (m) "
-        "| min clearance (m) | goals reached |"
-    )
-    print("| --- | --- | --- | --- | --- | --- | --- |")
-    for stage in args.stage:
-        trials = load_trials(stage)[: args.trials]
-        results = run_trials(stage, trials)
-        s = summarize(results)
-        print(
-            f"| {stage} | {s['success_rate']:.0f} | {s['path_length']:.2f} "
-            f"| {s['path_length_success']:.2f} | {s['clearance']:.2f} "
-            f"| {s['min_clearance']:.2f} | {s['goals_reached']:.1f}/5 |",
-            flush=True,
-        )
-        if args.json:
-            print(json.dumps(results))
-
-
-if __name__ == "__main__":
-    main()

@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-if TYPE_CHECKING:
-    from envs.robonav.core import RoboNavCore
+from envs.robonav.constants import GOAL_RADIUS
 
 
-def draw_frame(core: RoboNavCore, index: int = 0, size_px: int = 400) -> np.ndarray:
-    """An RGB uint8 image (size_px, size_px, 3) of env `index` of `core`."""
-    from envs.robonav.core import BEAM_ANGLES, GOAL_RADIUS
+def draw_frame(core: Any, index: int = 0, size_px: int = 400) -> np.ndarray:
+    """An RGB uint8 image (size_px, size_px, 3) of env `index` of a `RoboNavCore`.
+
+    Reads only the core's public accessors (`static_map`, `obstacles`, `goal_of`, `pose`,
+    `scan`, `beam_angles`, `trail`), so this module does not import the core.
+    """
 
     fig = Figure(figsize=(4, 4), dpi=size_px / 4)
     canvas = FigureCanvasAgg(fig)
@@ -32,11 +34,11 @@ def draw_frame(core: RoboNavCore, index: int = 0, size_px: int = 400) -> np.ndar
         ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="#555555", zorder=1))
     for cx, cy, r in core.obstacles(index):
         ax.add_patch(Circle((cx, cy), r, color="#c0392b", zorder=2))
-    gx, gy = core.goal[index]
+    gx, gy = core.goal_of(index)
     ax.add_patch(Circle((gx, gy), GOAL_RADIUS, color="#27ae60", alpha=0.5, zorder=2))
     x, y, yaw = core.pose(index)
-    ang = yaw + BEAM_ANGLES
-    r = core.ranges[index].astype(np.float64)
+    ang = yaw + core.beam_angles
+    r = core.scan(index)
     hx, hy = x + r * np.cos(ang), y + r * np.sin(ang)
     segs = np.stack([np.full_like(hx, x), hx, np.full_like(hy, y), hy], axis=1)
     for x_a, x_b, y_a, y_b in segs:
@@ -50,50 +52,3 @@ def draw_frame(core: RoboNavCore, index: int = 0, size_px: int = 400) -> np.ndar
     )
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
-
-
-def save_stage_frames(out_dir: str = "docs/img", steps: int = 120) -> list[str]:
-    """One PNG per stage: the planner driving trial 0 for `steps` steps (rays, trail, goal).
-
-    Run `python -m envs.robonav.render` to regenerate docs/img/robonav_stage{1..4}.png.
-    """
-    from collections import deque
-    from pathlib import Path
-
-    import gymnasium as gym
-    from matplotlib.image import imsave
-
-    from envs.robonav.planner import MoveBasePlanner
-    from envs.robonav.trials import load_trials
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for stage in (1, 2, 3, 4):
-        trial = load_trials(stage)[0]
-        env = gym.make(
-            f"rlcore/RoboNav-Stage{stage}-v0",
-            action_type="twist",
-            render_mode="rgb_array",
-            goals_per_episode=5,
-        )
-        core = env.unwrapped.core
-        planner = MoveBasePlanner(core.static_map())
-        obs, _ = env.reset(seed=0, options={"start": trial["start"], "goals": trial["goals"]})
-        frames = deque([env.render()], maxlen=6)
-        for _ in range(steps):
-            obs, _, terminated, truncated, info = env.step(planner.act(obs, core.pose(0)))
-            if terminated or truncated:
-                break
-            frames.append(env.render())
-        # A frame a second before a collision shows the scene better than the crash itself.
-        frame = frames[0] if terminated and info["collision"] else frames[-1]
-        path = out / f"robonav_stage{stage}.png"
-        imsave(path, frame)
-        paths.append(str(path))
-        env.close()
-    return paths
-
-
-if __name__ == "__main__":
-    print("\n".join(save_stage_frames()))

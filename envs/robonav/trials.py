@@ -3,19 +3,19 @@
 RoboNav evaluated every method on the same 10 trials of 5 goals; only part of its list is
 public, so ours come from a seeded generator and are committed as `trials.json`, so every
 method (DQN, DDPG, TD3, the planner) faces the same goals. Regenerate with
-`python -m envs.robonav.trials` (the output is deterministic).
+`python -m experiments.robonav_trials trials` (the output is deterministic).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from envs.robonav.core import SPAWN, sample_goals
+from envs.robonav.constants import SPAWN
+from envs.robonav.goals import sample_goals
 
 TRIALS_PATH = Path(__file__).with_name("trials.json")
 DEFAULT_SEED = 20210222  # the date of the RoboNav code snapshot; any fixed value would do
@@ -73,16 +73,3 @@ def dump(data: dict[str, Any]) -> str:
         lines.append("  ]" + ("," if i < len(data["stages"]) - 1 else ""))
     lines += [" }", "}"]
     return "\n".join(lines) + "\n"
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, default=DEFAULT_SEED)
-    parser.add_argument("--out", type=Path, default=TRIALS_PATH)
-    args = parser.parse_args()
-    args.out.write_text(dump(generate_all(args.seed)))
-    print(f"wrote {args.out}")
-
-
-if __name__ == "__main__":
-    main()
