@@ -10,7 +10,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rlcore.agent import Agent, _Session, _space_text
+from rlcore.agent import Agent, LearnSession, space_text
 from rlcore.config import REINFORCEConfig
 from rlcore.nn import MLP, GaussianPolicyHead
 from rlcore.optim import Adam, clip_grad_norm
@@ -38,8 +38,9 @@ class EpisodeBuffer:
         self.finished: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, valid: np.ndarray):
+        # A copy of each row: a view would follow whatever later writes into `obs`.
         for i in np.flatnonzero(valid):
-            self.open[i].append((obs[i], actions[i], float(rewards[i])))
+            self.open[i].append((obs[i].copy(), actions[i], float(rewards[i])))
 
     def finish(self, env: int, bootstrap: float = 0.0) -> None:
         """Close env's episode; `bootstrap` is gamma-discounted onto the tail (truncation)."""
@@ -96,11 +97,11 @@ class REINFORCE(Agent):
                 np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))
             ):
                 raise TypeError(
-                    f"REINFORCE needs a bounded Box action space, got {_space_text(action_space)}"
+                    f"REINFORCE needs a bounded Box action space, got {space_text(action_space)}"
                 )
             return
         raise TypeError(
-            f"REINFORCE needs a Discrete or Box action space, got {_space_text(action_space)}"
+            f"REINFORCE needs a Discrete or Box action space, got {space_text(action_space)}"
         )
 
     def _build(self) -> None:
@@ -264,7 +265,7 @@ class REINFORCE(Agent):
         self.num_updates += 1
         return {k: float(v.item()) for k, v in losses.items()}
 
-    def _learn_loop(self, session: _Session) -> None:
+    def _learn_loop(self, session: LearnSession) -> None:
         next_log = (self.num_timesteps // self.config.log_interval + 1) * self.config.log_interval
         running = self.num_timesteps < session.target
         while running:

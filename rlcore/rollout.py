@@ -13,6 +13,7 @@ only real transitions:
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,21 +21,78 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+ENVS_NAMESPACE = "rlcore"
+"""Namespace of the ids that the separate `envs` package registers when imported."""
+
 
 def make_env(env: Any) -> gym.Env | VectorEnv:
-    """An env object from a Gymnasium env, a VectorEnv or a registered id string."""
+    """An env object from a Gymnasium env, a VectorEnv or a registered id string.
+
+    Like any third-party env package, the `envs` package registers its `rlcore/...` ids
+    when imported; rlcore itself never imports it.
+    """
     if isinstance(env, str):
-        try:
-            import envs  # noqa: F401  (registers the rlcore/* ids if the package is present)
-        except ImportError:
-            pass
-        return gym.make(env)
+        return make_registered(env)
     if isinstance(env, (gym.Env, VectorEnv)):
         return env
     raise TypeError(
         f"env must be a gymnasium.Env, a gymnasium.vector.VectorEnv or an id string, "
         f"got {type(env).__name__}"
     )
+
+
+def unregistered_hint(env_id: str) -> str:
+    """What to do about an id missing from the Gymnasium registry ("" if nothing to add)."""
+    if env_id.startswith(f"{ENVS_NAMESPACE}/") and not any(
+        key.startswith(f"{ENVS_NAMESPACE}/") for key in gym.registry
+    ):
+        return f"the {ENVS_NAMESPACE}/... ids are registered by the `envs` package: `import envs` first"
+    return ""
+
+
+def make_registered(env_id: str, **kwargs: Any) -> gym.Env:
+    """`gym.make(env_id, **kwargs)`; an unregistered `rlcore/...` id says to `import envs`."""
+    try:
+        return gym.make(env_id, **kwargs)
+    except gym.error.UnregisteredEnv as err:
+        hint = unregistered_hint(env_id)
+        if hint:
+            raise type(err)(f"{err} ({hint})") from None
+        raise
+
+
+def env_spec(env: Any) -> dict[str, Any] | None:
+    """What re-makes the env: id, JSON-able kwargs (None if not), time limit; None when the
+    env has no registered id. Vector envs from `gym.make_vec` keep `vectorization_mode` in
+    their kwargs, which is how remake_env tells them apart."""
+    spec = getattr(env, "spec", None)
+    if spec is None or spec.id is None:
+        return None
+    kwargs = dict(spec.kwargs or {})
+    try:
+        json.dumps(kwargs)
+    except TypeError:
+        kwargs = None
+    return {"id": spec.id, "kwargs": kwargs, "max_episode_steps": spec.max_episode_steps}
+
+
+def remake_env(spec: dict[str, Any] | None) -> gym.Env | VectorEnv:
+    """Re-make an env from env_spec(), only from an id already in the Gymnasium registry:
+    an id naming a module ("module:Env-v0") would import and run that module, so it is
+    refused. ValueError says why it cannot be re-made (pass the env instead)."""
+    if not spec or spec.get("kwargs") is None:
+        raise ValueError("the saved env cannot be re-made from its id")
+    env_id = spec["id"]
+    if not isinstance(env_id, str) or ":" in env_id or env_id not in gym.registry:
+        hint = unregistered_hint(env_id) if isinstance(env_id, str) else ""
+        raise ValueError(
+            f"env id {env_id!r} is not a registered Gymnasium id; refusing to import anything "
+            f"to make it{f' ({hint})' if hint else ''}"
+        )
+    kwargs = dict(spec["kwargs"])
+    if "vectorization_mode" in kwargs:  # saved from gym.make_vec
+        return gym.make_vec(env_id, **kwargs)
+    return gym.make(env_id, max_episode_steps=spec.get("max_episode_steps"), **kwargs)
 
 
 def single_spaces(env: gym.Env | VectorEnv) -> tuple[gym.Space, gym.Space]:
@@ -53,7 +111,8 @@ def _autoreset_mode(env: VectorEnv) -> AutoresetMode:
 
 @dataclass
 class Step:
-    """What one batched step produced. Arrays have num_envs rows."""
+    """What one batched step produced. Arrays have num_envs rows; obs and next_obs are the
+    stepper's own copies, never an array the env may write into again."""
 
     obs: np.ndarray
     actions: np.ndarray
@@ -115,7 +174,9 @@ class EnvStepper:
         if self._needs_reset:
             seed, self.seed = self.seed, None  # seed only the very first reset
             obs, _ = self.env.reset(seed=seed)
-            self.obs = obs if self.is_vector else np.asarray(obs)[None]
+            # Copies (here and in step()): an env may write every step into one array
+            # (SyncVectorEnv(copy=False), envs returning an internal buffer).
+            self.obs = np.array(obs) if self.is_vector else np.array(obs)[None]
             self._needs_reset = False
             self._fake_next[:] = False
             self.episode_return[:] = 0.0
@@ -126,6 +187,7 @@ class EnvStepper:
         obs = self.observe()
         if self.is_vector:
             next_obs, rewards, terminated, truncated, infos = self.env.step(actions)
+            next_obs = np.array(next_obs)
             rewards = np.asarray(rewards, dtype=np.float64)
             terminated = np.asarray(terminated, dtype=bool)
             truncated = np.asarray(truncated, dtype=bool)
@@ -135,7 +197,7 @@ class EnvStepper:
                 real_next = self._with_final_obs(next_obs, infos)
         else:
             o, r, te, tr, info = self.env.step(actions[0])
-            next_obs = real_next = np.asarray(o)[None]
+            next_obs = real_next = np.array(o)[None]
             rewards = np.array([r], dtype=np.float64)
             terminated, truncated = np.array([te]), np.array([tr])
             valid = np.ones(1, dtype=bool)
