@@ -15,23 +15,33 @@ Definitions used in every table (docs/attitude.md):
   the end of training (`episodes_to_converge`; a run that never gets there counts as its
   whole budget and is flagged in the table).
 
-Budget overrides, for tests and clusters (read in the driver, by `runs()`):
-RLCORE_ATTITUDE_EPISODES=N trains every TD3 variant for N episodes and
-RLCORE_ATTITUDE_EVAL=M evaluates M initial angles (a tiny test run);
-RLCORE_ATTITUDE_FULL=1 gives every TD3 variant `seeds` seeds x 900 episodes (the issue's
-full budget, meant for `--backend ray`).
+Budget overrides, for tests and clusters (read in the driver, by `runs()`; the shared
+mechanism of experiments/common.py): RLCORE_ATTITUDE_BUDGET=N trains every TD3 variant for
+N episodes, =xF scales every TD3 budget by F, and =full gives every TD3 variant `seeds`
+seeds x 900 episodes (the issue's full budget, meant for `--backend ray`).
+RLCORE_ATTITUDE_EVAL=M evaluates M initial angles instead of 100 (with N: a tiny test run).
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from envs.attitude import LaunchVehicleAttitudeCore
+from experiments import common
+from experiments.common import Variant
+from experiments.report import (
+    Comparison,
+    Report,
+    fmt_estimate,
+    moving_average,
+    new_figure,
+    save_figure,
+)
 from experiments.runner import ReportContext, RunResult, RunSpec
 
 NAME = "attitude"
@@ -87,48 +97,52 @@ STRONG_ENV: dict[str, Any] = {"obs_scale": [5.0, 5.0]}
 FAILURE_ENV: dict[str, Any] = {"actuator_failure": True}  # e(t) = 0.4 + 0.6 exp(-0.3 t)
 
 
-@dataclass(frozen=True)
-class Variant:
-    """One configuration of the reproduction: controller, env, budget in episodes and seeds."""
-
-    label: str
-    algorithm: str  # "TD3" or "PD"
-    config: Mapping[str, Any] = field(default_factory=dict)
-    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
-    episodes: int = PAPER_EPISODES
-    quick_episodes: int = 60
-    max_seeds: int | None = None  # None: every seed asked for
-    failure: bool = False
-
-
-# Order matters: the pool starts runs in this order, so the longest come first.
+# Budgets in episodes of 100 steps. Order matters: the pool starts runs in this order, so
+# the longest come first. `full_budget` is RLCORE_ATTITUDE_BUDGET=full's 900 episodes.
+_TD3 = {"algorithm": "TD3", "budget_unit": "episodes", "full_budget": PAPER_EPISODES}
+_PD = {"algorithm": "PD", "config": PD_GAINS, "budget_unit": "episodes", "max_seeds": 1}
 VARIANTS: dict[str, Variant] = {
-    "paper": Variant("TD3, paper (Table I)", "TD3", PAPER_CONFIG, {}, 900, 80, max_seeds=2),
+    "paper": Variant(
+        "TD3, paper (Table I)",
+        config=PAPER_CONFIG,
+        budget=900,
+        quick_budget=80,
+        max_seeds=2,
+        **_TD3,
+    ),
     "paper-failure": Variant(
         "TD3, paper (Table I), actuator failure",
-        "TD3",
-        PAPER_CONFIG,
-        FAILURE_ENV,
-        200,  # J. Cai et al.'s budget
-        40,
+        config=PAPER_CONFIG,
+        env_kwargs=FAILURE_ENV,
+        budget=200,  # J. Cai et al.'s budget
+        quick_budget=40,
         max_seeds=2,
-        failure=True,
+        **_TD3,
     ),
-    "strong": Variant("TD3, ours (lr 1e-3, obs x5)", "TD3", STRONG_CONFIG, STRONG_ENV, 120, 60),
+    "strong": Variant(
+        "TD3, ours (lr 1e-3, obs x5)",
+        config=STRONG_CONFIG,
+        env_kwargs=STRONG_ENV,
+        budget=120,
+        quick_budget=60,
+        **_TD3,
+    ),
     "strong-failure": Variant(
         "TD3, ours (lr 1e-3, obs x5), actuator failure",
-        "TD3",
-        STRONG_CONFIG,
-        {**STRONG_ENV, **FAILURE_ENV},
-        120,
-        40,
-        failure=True,
+        config=STRONG_CONFIG,
+        env_kwargs={**STRONG_ENV, **FAILURE_ENV},
+        budget=120,
+        quick_budget=40,
+        **_TD3,
     ),
-    "pd": Variant("PD kp=10, kd=5", "PD", PD_GAINS, {}, 0, 0, max_seeds=1),
-    "pd-failure": Variant(
-        "PD kp=10, kd=5, actuator failure", "PD", PD_GAINS, FAILURE_ENV, 0, 0, 1, True
-    ),
+    "pd": Variant("PD kp=10, kd=5", **_PD),
+    "pd-failure": Variant("PD kp=10, kd=5, actuator failure", env_kwargs=FAILURE_ENV, **_PD),
 }
+
+
+def is_failure(variant: Variant) -> bool:
+    """Whether the variant runs with the actuator failure."""
+    return bool(variant.env_kwargs.get("actuator_failure", False))
 
 
 # --------------------------------------------------------------------------- metrics
@@ -158,8 +172,6 @@ def episodes_to_converge(
 ) -> int | None:
     """First episode (1-based) from which the `window`-episode trailing moving average of
     the episode reward stays >= threshold to the end; None if it ends below."""
-    from experiments.report import moving_average
-
     ma = moving_average(returns, window)
     if ma.size == 0 or ma[-1] < threshold:
         return None
@@ -188,8 +200,6 @@ def closed_loop(
     `policy` maps observations (or, with from_state, the raw (theta, omega) state) to
     normalised actions. Returns (responses, steps) arrays theta_deg, omega (rad/s), torque
     (N m) and the summed reward."""
-    from envs.attitude import LaunchVehicleAttitudeCore
-
     theta0_deg = np.atleast_1d(np.asarray(theta0_deg, dtype=np.float64))
     n = len(theta0_deg)
     core = LaunchVehicleAttitudeCore(num_envs=n, max_episode_steps=EPISODE_STEPS, **env_kwargs)
@@ -217,70 +227,21 @@ def eval_angles(n: int = EVAL_ANGLES) -> np.ndarray:
 # --------------------------------------------------------------------------- runs
 
 
-def _env_int(name: str) -> int | None:
-    value = os.environ.get(name)
-    return int(value) if value else None
-
-
 def runs(quick: bool, seeds: int) -> list[RunSpec]:
-    """Every (variant, seed) run; budgets as in VARIANTS, or the env overrides above."""
-    episodes_override = _env_int("RLCORE_ATTITUDE_EPISODES")
-    n_eval = _env_int("RLCORE_ATTITUDE_EVAL") or EVAL_ANGLES
-    full = os.environ.get("RLCORE_ATTITUDE_FULL") == "1"
-    specs = []
-    for key, v in VARIANTS.items():
-        if v.algorithm == "PD":
-            episodes, n_seeds = 0, 1
-        else:
-            episodes = v.quick_episodes if quick else (PAPER_EPISODES if full else v.episodes)
-            episodes = episodes_override or episodes
-            n_seeds = seeds if (full or v.max_seeds is None) else min(seeds, v.max_seeds)
-        for seed in range(n_seeds):
-            specs.append(
-                RunSpec(
-                    run_id=f"{key}-s{seed}",
-                    algorithm=v.algorithm,
-                    env_id=ENV_ID,
-                    seed=seed,
-                    budget=episodes,
-                    budget_unit="episodes",
-                    config=dict(v.config),
-                    env_kwargs=dict(v.env_kwargs),
-                    params={"variant": key, "eval_angles": n_eval},
-                )
-            )
-    return specs
-
-
-def _write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
-    from experiments.report import write_csv
-
-    if rows:
-        write_csv(path, rows)
-
-
-def _training_rate(run_dir: Path) -> float:
-    """Training steps per second over the whole learn() call, from metrics.csv (the
-    history's own `steps_per_s` is the rate of the last log interval only)."""
-    from experiments.report import read_csv
-
-    path = Path(run_dir) / "metrics.csv"
-    if not path.exists():
-        return float("nan")
-    cols = read_csv(path)
-    if "time_s" not in cols or not len(cols["time_s"]):
-        return float("nan")
-    return float(cols["timesteps"][-1] / cols["time_s"][-1])
+    """Every (variant, seed) run; budgets as in VARIANTS or RLCORE_ATTITUDE_BUDGET."""
+    n_eval = int(os.environ.get("RLCORE_ATTITUDE_EVAL") or EVAL_ANGLES)
+    return common.run_specs(
+        VARIANTS,
+        paper=NAME,
+        quick=quick,
+        seeds=seeds,
+        env_id=ENV_ID,
+        params={"eval_angles": n_eval},
+    )
 
 
 def execute(spec: RunSpec, run_dir: Path) -> dict:
     """Train (TD3) or build (PD) one controller, then evaluate it closed-loop."""
-    import gymnasium as gym
-    import torch
-
-    import envs  # noqa: F401  (registers the ids)
-    from rlcore import TD3
-
     env_kwargs = dict(spec.env_kwargs)
     metrics: dict[str, Any] = {"budget_used": spec.budget}
     if spec.algorithm == "PD":
@@ -288,17 +249,9 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
         from_state = True
         returns: list[float] = []
     else:
-        torch.manual_seed(spec.seed)
-        env = gym.make(spec.env_id, **env_kwargs)
-        agent = TD3(env, seed=spec.seed, device="cpu", **spec.config)
-        # No log_dir: the logger appends to existing CSVs, and a redone run must start clean.
-        agent.learn(spec.budget * EPISODE_STEPS)
-        agent.save(run_dir / "agent.pt")
-        _write_rows(run_dir / "episodes.csv", agent.episodes)
-        _write_rows(run_dir / "metrics.csv", agent.history)
-        returns = [float(e["return"]) for e in agent.episodes]
-        metrics["steps_per_s"] = _training_rate(run_dir)
-        metrics["budget_used"] = len(returns)
+        agent, trained = common.train_agent(spec, run_dir, episode_steps=EPISODE_STEPS)
+        metrics.update(trained)
+        returns = trained["train_returns"]
 
         def policy(obs: np.ndarray) -> np.ndarray:
             return agent.act(obs.astype(np.float32), deterministic=True)
@@ -332,66 +285,24 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
 # --------------------------------------------------------------------------- report
 
 
-def _by_variant(results: list[RunResult]) -> dict[str, list[RunResult]]:
-    groups: dict[str, list[RunResult]] = {}
-    for r in sorted(results, key=lambda r: r.spec.seed):
-        groups.setdefault(r.spec.params["variant"], []).append(r)
-    return {k: groups[k] for k in VARIANTS if k in groups}
-
-
-def _fig4(path: Path, groups: dict[str, list[RunResult]]) -> Path:
+def _fig4(path: Path, groups: dict[str, list[RunResult]]) -> Path | None:
     """Fig. 4: episode reward and its 20-episode moving average, mean and 95% band."""
-    from experiments.report import moving_average, new_figure, save_figure, stack_curves
-    from rlcore.stats import aggregate_curves
-
-    fig, axes = new_figure(1, 2, figsize=(12.0, 4.2))
-    trained = {k: rs for k, rs in groups.items() if VARIANTS[k].algorithm == "TD3"}
-    if "paper" in trained:
-        ax = axes[0]
-        raw = stack_curves([r.metrics["train_returns"] for r in trained["paper"]])
-        ma = np.stack([moving_average(c, MA_WINDOW) for c in raw])
-        xs = np.arange(1, raw.shape[1] + 1)
-        ax.plot(xs, raw.mean(0), color="tab:blue", alpha=0.35, lw=0.8, label="episode reward")
-        band = aggregate_curves(ma)
-        ax.plot(xs, band.center, color="tab:blue", label=f"{MA_WINDOW}-episode average")
-        if len(raw) > 1:
-            ax.fill_between(xs, band.low, band.high, color="tab:blue", alpha=0.25, lw=0)
-        ax.set_title(f"{VARIANTS['paper'].label}: mean of {len(raw)} seeds, 95% band")
-    for key, rs in trained.items():
-        ma = np.stack(
-            [
-                moving_average(c, MA_WINDOW)
-                for c in stack_curves([r.metrics["train_returns"] for r in rs])
-            ]
-        )
-        band = aggregate_curves(ma)
-        xs = np.arange(1, ma.shape[1] + 1)
-        (line,) = axes[1].plot(xs, band.center, label=f"{VARIANTS[key].label} (n={len(rs)})")
-        if len(rs) > 1:
-            axes[1].fill_between(xs, band.low, band.high, color=line.get_color(), alpha=0.2, lw=0)
-    axes[1].set_title(f"{MA_WINDOW}-episode average reward, every TD3 variant")
-    for ax in axes:
-        ax.axhline(CONVERGED_RETURN, color="black", ls="--", lw=1)
-        ax.annotate(
-            "paper: -200",
-            (0.01, CONVERGED_RETURN),
-            xycoords=("axes fraction", "data"),
-            va="bottom",
-            fontsize=8,
-        )
-        ax.set_xlabel("episode")
-        ax.set_ylabel("episode reward (sum of -|theta| in deg)")
-        ax.set_ylim(max(ax.get_ylim()[0], -1500), 10)  # the warm-up's -2000s would hide the end
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
-    return save_figure(fig, path)
+    return common.training_curves(
+        path,
+        groups,
+        VARIANTS,
+        smooth=MA_WINDOW,
+        highlight="paper",
+        hlines={"paper: -200": CONVERGED_RETURN},
+        ylabel="episode reward (sum of -|theta| in deg)",
+        ylim=(-1500, 10),  # the warm-up's -2000s would hide the end
+        figsize=(12.0, 4.2),
+    )
 
 
 def _fig5(path: Path, groups: dict[str, list[RunResult]], failure: bool) -> Path | None:
     """Fig. 5: closed-loop response from -17.8 deg of each variant's first seed."""
-    from experiments.report import new_figure, save_figure
-
-    keys = [k for k in groups if VARIANTS[k].failure == failure]
+    keys = [k for k in groups if is_failure(VARIANTS[k]) == failure]
     if not keys:
         return None
     fig, axes = new_figure(3, 1, figsize=(7.0, 7.5))
@@ -437,15 +348,13 @@ _COLOURS = {"paper": "C0", "strong": "C2", "pd": "C1"}  # one colour per control
 def _histogram(path: Path, groups: dict[str, list[RunResult]]) -> Path:
     """Steady-state errors over the initial angles: one step histogram per variant and seed
     (seeds as line styles), on a log axis; errors below SS_FLOOR are drawn at SS_FLOOR."""
-    from experiments.report import new_figure, save_figure
-
     fig, axes = new_figure(1, 2, figsize=(12.0, 4.2))
     everything = np.concatenate([r.metrics["ss_error"] for rs in groups.values() for r in rs])
     bins = np.geomspace(SS_FLOOR, max(float(everything.max()) * 1.2, 10 * SS_FLOOR), 40)
     styles = ["-", "--", ":", "-."]
     for ax, failure in zip(axes, (False, True), strict=True):
         for key, rs in groups.items():
-            if VARIANTS[key].failure != failure:
+            if is_failure(VARIANTS[key]) != failure:
                 continue
             for j, r in enumerate(rs):
                 errs = np.asarray(r.metrics["ss_error"])
@@ -485,13 +394,11 @@ def _paper_episodes(is_paper: bool, failure: bool) -> str | None:
     return cai if failure else f"{PAPER_EPISODES} ({cai})"
 
 
-def _rows(groups: dict[str, list[RunResult]], failure: bool) -> list:
-    from experiments.report import Comparison
-
+def _rows(groups: dict[str, list[RunResult]], failure: bool) -> list[Comparison]:
     rows = []
     for key, rs in groups.items():
         v = VARIANTS[key]
-        if v.failure != failure:
+        if is_failure(v) != failure:
             continue
         is_paper = key.startswith("paper")
         paper_ss = "within 0.3 (Cai: ~0)" if is_paper else None
@@ -557,8 +464,6 @@ def _rows(groups: dict[str, list[RunResult]], failure: bool) -> list:
 
 def _headline(groups: dict[str, list[RunResult]]) -> list[list[Any]]:
     """One row per variant: SS error statistics and episodes to converge, the papers' figures."""
-    from experiments.report import fmt_estimate
-
     rows = []
     for key, rs in groups.items():
         v = VARIANTS[key]
@@ -574,7 +479,7 @@ def _headline(groups: dict[str, list[RunResult]]) -> list[list[Any]]:
         rows.append(
             [
                 key,
-                "failure" if v.failure else "nominal",
+                "failure" if is_failure(v) else "nominal",
                 len(rs),
                 *(
                     fmt_estimate([r.metrics[m] for r in rs])
@@ -589,9 +494,7 @@ def _headline(groups: dict[str, list[RunResult]]) -> list[list[Any]]:
 
 def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> None:
     """Fig. 4, Fig. 5 (nominal and failure), the error histogram and the comparison tables."""
-    from experiments.report import Report, fmt
-
-    groups = _by_variant(results)
+    groups = common.group_by_variant(results, VARIANTS)
     figs = out_dir / "figures"
     doc = Report(out_dir, context, results)
     doc.section(
@@ -608,32 +511,15 @@ first episode from which the {MA_WINDOW}-episode moving average of the training 
 initial angles drawn from U[-20, 20] deg (seed {EVAL_SEED}), the same for every controller.
 """,
     )
-    budget_rows = []
-    for key, rs in groups.items():
-        v = VARIANTS[key]
-        sps = [x for x in (_training_rate(r.run_dir) for r in rs) if np.isfinite(x)]
-        budget_rows.append(
-            [
-                key,
-                v.label,
-                "failure" if v.failure else "nominal",
-                len(rs),
-                rs[0].spec.budget,
-                fmt(float(np.mean(sps))) if sps else "-",
-                fmt(float(np.mean([r.wall_time_s for r in rs]))),
-            ]
-        )
+    header, budget_rows = common.budget_table(
+        groups,
+        VARIANTS,
+        label_header="controller",
+        extra={"actuator": lambda v: "failure" if is_failure(v) else "nominal"},
+    )
     doc.table(
         "budget",
-        [
-            "variant",
-            "controller",
-            "actuator",
-            "seeds",
-            "episodes per seed",
-            "TD3 steps/s (whole run)",
-            "wall s per run",
-        ],
+        header,
         budget_rows,
         "Our budget per variant (the paper: one nominal run of 900 episodes).",
     )
@@ -656,12 +542,14 @@ initial angles drawn from U[-20, 20] deg (seed {EVAL_SEED}), the same for every 
         "the fixed initial angles. Episodes to converge: a seed that never converged counts "
         "as its budget (marked *).",
     )
-    doc.section("Fig. 4: training")
-    doc.figure(
-        _fig4(figs / "fig4_training.png", groups),
-        "Fig. 4: episode reward and 20-episode average over training; band: 95% "
-        "bootstrap interval of the mean across seeds; dashed: the paper's -200",
-    )
+    fig4 = _fig4(figs / "fig4_training.png", groups)
+    if fig4 is not None:
+        doc.section("Fig. 4: training")
+        doc.figure(
+            fig4,
+            "Fig. 4: episode reward and 20-episode average over training; band: 95% "
+            "bootstrap interval of the mean across seeds; dashed: the paper's -200",
+        )
     doc.section("Fig. 5: closed-loop response from -17.8 deg")
     for failure, name in ((False, "fig5_response.png"), (True, "fig5_response_failure.png")):
         path = _fig5(figs / name, groups, failure)

@@ -25,6 +25,7 @@ __all__ = [
     "Report",
     "comparison_csv_rows",
     "comparison_markdown",
+    "draw_curves",
     "fmt",
     "fmt_estimate",
     "markdown_table",
@@ -221,6 +222,47 @@ def new_figure(nrows: int = 1, ncols: int = 1, figsize: tuple[float, float] = (6
     return fig, fig.subplots(nrows, ncols, squeeze=True)
 
 
+def draw_curves(
+    ax: Any,
+    curves: Mapping[str, np.ndarray | Sequence[Sequence[float]]],
+    *,
+    x: Sequence[float] | np.ndarray | None = None,
+    statistic: str = "mean",
+    smooth: int | None = None,
+    hlines: Mapping[str, float] | None = None,
+    confidence: float = 0.95,
+    raw: str | None = None,
+) -> Any:
+    """Draw learning curves on `ax`: per label the runs (a (runs, points) array, or per-run
+    curves cut to the shortest) as their mean (or IQM) with a bootstrap band; `smooth`
+    applies a trailing moving average to each run first, and `raw` (a legend suffix) also
+    draws the unsmoothed mean faintly; `hlines` marks reference levels such as the paper's."""
+    for label, runs in curves.items():
+        try:
+            arr = np.atleast_2d(np.asarray(runs, dtype=np.float64))
+        except ValueError:  # runs of different lengths
+            arr = stack_curves(runs)
+        smoothed = np.stack([moving_average(r, smooth) for r in arr]) if smooth else arr
+        band = aggregate_curves(smoothed, statistic=statistic, confidence=confidence)
+        xs = np.arange(arr.shape[1]) if x is None else np.asarray(x)[: arr.shape[1]]
+        if raw is not None and smooth:
+            (line,) = ax.plot(xs, arr.mean(0), alpha=0.35, lw=0.8, label=f"{label}, {raw}")
+            color = line.get_color()
+        else:
+            color = None
+        (line,) = ax.plot(
+            xs, band.center, color=color, label=f"{label} ({statistic}, n={arr.shape[0]})"
+        )
+        if arr.shape[0] > 1:
+            ax.fill_between(xs, band.low, band.high, color=line.get_color(), alpha=0.25, lw=0)
+    for label, y in (hlines or {}).items():
+        ax.axhline(y, color="black", ls="--", lw=1)
+        ax.annotate(label, (0.01, y), xycoords=("axes fraction", "data"), va="bottom", fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return ax
+
+
 def plot_curves(
     path: str | Path,
     curves: Mapping[str, np.ndarray | Sequence[Sequence[float]]],
@@ -234,28 +276,15 @@ def plot_curves(
     hlines: Mapping[str, float] | None = None,
     confidence: float = 0.95,
 ) -> Path:
-    """Learning curves: per label a (runs, points) array drawn as its mean (or IQM) across
-    runs with a bootstrap band; `smooth` applies a trailing moving average to each run first;
-    `hlines` marks reference levels such as the paper's reported value."""
+    """A one-panel learning-curve figure saved to `path` (see draw_curves)."""
     fig, ax = new_figure()
-    for label, runs in curves.items():
-        arr = np.atleast_2d(np.asarray(runs, dtype=np.float64))
-        if smooth:
-            arr = np.stack([moving_average(r, smooth) for r in arr])
-        band = aggregate_curves(arr, statistic=statistic, confidence=confidence)
-        xs = np.arange(arr.shape[1]) if x is None else np.asarray(x)[: arr.shape[1]]
-        (line,) = ax.plot(xs, band.center, label=f"{label} ({statistic}, n={arr.shape[0]})")
-        if arr.shape[0] > 1:
-            ax.fill_between(xs, band.low, band.high, color=line.get_color(), alpha=0.25, lw=0)
-    for label, y in (hlines or {}).items():
-        ax.axhline(y, color="black", ls="--", lw=1)
-        ax.annotate(label, (0.01, y), xycoords=("axes fraction", "data"), va="bottom", fontsize=8)
+    draw_curves(
+        ax, curves, x=x, statistic=statistic, smooth=smooth, hlines=hlines, confidence=confidence
+    )
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     if title:
         ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
     return save_figure(fig, path)
 
 

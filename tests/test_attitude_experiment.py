@@ -44,7 +44,7 @@ def test_pd_closed_loop_removes_the_offset():
 
 def test_tiny_run_writes_report_figures_and_tables(tmp_path, monkeypatch):
     # Test-only budget: 12 episodes per TD3 run (2 past the 10-episode warm-up), 5 angles.
-    monkeypatch.setenv("RLCORE_ATTITUDE_EPISODES", "12")
+    monkeypatch.setenv("RLCORE_ATTITUDE_BUDGET", "12")
     monkeypatch.setenv("RLCORE_ATTITUDE_EVAL", "5")
     summary = run_paper("attitude", out_dir=tmp_path, quick=True, workers=1, progress=False)
     assert summary.ok, summary.failed
@@ -62,8 +62,7 @@ def test_tiny_run_writes_report_figures_and_tables(tmp_path, monkeypatch):
 
 
 def test_default_budget_and_full_override(monkeypatch):
-    monkeypatch.delenv("RLCORE_ATTITUDE_FULL", raising=False)
-    monkeypatch.delenv("RLCORE_ATTITUDE_EPISODES", raising=False)
+    monkeypatch.delenv("RLCORE_ATTITUDE_BUDGET", raising=False)
     specs = attitude.runs(quick=False, seeds=attitude.DEFAULT_SEEDS)
     by_id = {s.run_id: s for s in specs}
     # Table I at the paper's 900 episodes (2 seeds); 292,000 TD3 steps in all.
@@ -72,6 +71,6 @@ def test_default_budget_and_full_override(monkeypatch):
     assert sum(s.budget for s in specs) * attitude.EPISODE_STEPS == 292_000
     assert by_id["paper-s0"].config["action_noise"] == 0.2
     assert by_id["paper-s0"].config["target_policy_noise"] == 0.2
-    monkeypatch.setenv("RLCORE_ATTITUDE_FULL", "1")
+    monkeypatch.setenv("RLCORE_ATTITUDE_BUDGET", "full")
     full = [s for s in attitude.runs(quick=False, seeds=5) if s.algorithm == "TD3"]
     assert len(full) == 20 and {s.budget for s in full} == {900}
