@@ -32,7 +32,7 @@ import numpy as np
 
 import envs  # noqa: F401  (registers the rlcore/RoboNav ids)
 from envs.robonav.planner import MoveBasePlanner, PlannerConfig
-from envs.robonav.trials import TRIALS_PATH, dump, generate_all, load_trials
+from envs.robonav.trials import TRIALS_PATH, load_trials, regenerate
 
 PROTOCOLS = ("rl", "move_base")
 DEFAULT_MAX_STEPS = 1500  # 300 s per trial of 5 goals
@@ -219,7 +219,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ev.add_argument("--json", action="store_true", help="print per-trial results as JSON")
     fr = sub.add_parser("frames", help="write the docs frames of the planner in each stage")
     fr.add_argument("--out", default="docs/img")
-    tr = sub.add_parser("trials", help="rewrite envs/robonav/trials.json from the generator")
+    tr = sub.add_parser("trials", help="regenerate the random set of envs/robonav/trials.json")
     tr.add_argument("--out", type=Path, default=TRIALS_PATH)
     args = parser.parse_args(argv)
     if args.command == "evaluate":
@@ -227,7 +227,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     elif args.command == "frames":
         print("\n".join(save_stage_frames(args.out)))
     else:
-        args.out.write_text(dump(generate_all()))
+        args.out.write_text(regenerate())
         print(f"wrote {args.out}")
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 
 import gymnasium as gym
@@ -315,16 +314,77 @@ def test_static_map_excludes_moving_cylinders() -> None:
     assert arena_map(4).boxes.shape == (12, 4)
 
 
-def test_committed_trials_match_the_generator() -> None:
-    from envs.robonav.trials import TRIALS_PATH, dump, generate_all
+def test_committed_random_trials_match_the_generator() -> None:
+    # Catches a hand-edited or stale random set (or a changed goal rule / generator).
+    from envs.robonav.trials import N_RANDOM, TRIALS_PATH, load_trials, regenerate
 
-    assert TRIALS_PATH.read_text() == dump(generate_all()), (
+    assert TRIALS_PATH.read_text() == regenerate(), (
         "regenerate: python -m experiments.robonav_trials trials"
     )
-    data = json.loads(TRIALS_PATH.read_text())
-    for stage in ("1", "2", "3", "4"):
-        trials = data["stages"][stage]
-        assert len(trials) == 10 and all(len(t["goals"]) == 5 for t in trials)
+    for stage in (1, 2, 3, 4):
+        trials = load_trials(stage, "random")
+        assert len(trials) == N_RANDOM and all(len(t["goals"]) == 5 for t in trials)
+
+
+# RoboNav's published test trials (AJ1897/RL-Projects 9fdd210, respawnGoal.py test mode),
+# spelled out here independently of trials.json.
+PAPER_STAGES_1_3 = [
+    [(0.6, 0.0), (0.9, 1.2), (-0.9, 0.0), (-0.1, -0.1), (0.5, 0.1)],
+    [(0.9, 1.2), (-1.1, 0.9), (0.9, 1.2), (1.1, 0.3), (0.1, 1.0)],
+    [(-0.6, -1.2), (1.2, 0.5), (1.2, -0.6), (-0.1, -1.2), (1.2, 1.2)],
+    [(-0.5, -0.1), (-1.2, -1.1), (-0.1, -0.8), (0.8, 1.1), (-0.3, 1.2)],
+    [(1.2, 1.0), (-0.6, 0.0), (1.2, -1.0), (-0.2, -1.2), (0.1, 0.7)],
+    [(-1.1, -0.7), (-0.9, 1.1), (-0.8, 1.2), (-1.2, -0.3), (1.1, -0.1)],
+    [(1.2, 0.7), (-1.2, -0.5), (1.2, -0.8), (-1.2, 0.8), (1.1, 0.7)],
+    [(-1.1, 0.9), (0.0, -1.0), (-1.2, 0.1), (-0.5, -1.2), (0.6, 1.1)],
+    [(-1.1, 0.5), (1.1, 1.0), (1.0, 0.0), (-0.9, 1.2), (0.0, -0.7)],
+    [(-0.1, 1.1), (1.1, 0.3), (-0.8, 1.2), (-1.2, -0.3), (0.0, 0.9)],
+]
+PAPER_STAGE4_INDICES = [
+    [3, 1, 10, 8, 6], [7, 10, 6, 0, 10], [1, 2, 4, 6, 4], [0, 5, 6, 11, 4], [0, 7, 6, 11, 6],
+    [11, 8, 4, 6, 10], [9, 9, 0, 7, 7], [2, 0, 9, 5, 7], [2, 3, 1, 9, 6], [5, 3, 2, 10, 0],
+]  # fmt: skip
+PAPER_STAGE4_X = {
+    "dqn": [0.6, 1.9, 0.5, 0.2, -0.8, -1, -1.9, 0.5, 2, 0.5, 0, -0.1, -2],
+    "ddpg_test": [0.6, 1.2, -1.2, -0.1, 0.6, -0.1, 1.2, -0.5, 0.0, -0.2, -1.2, 0.1, 0.9],
+}
+PAPER_STAGE4_Y = {
+    "dqn": [0, -0.5, -1.9, 1.5, -0.9, 1, 1.1, -1.5, 1.5, 1.8, -1, 1.6, -0.8],
+    "ddpg_test": [0, 0.5, 0.3, 1.1, 0.1, -1.2, 1.2, -0.1, -1.0, -0.3, -1, -1.6, 1.2],
+}
+
+
+@pytest.mark.parametrize("stage", [1, 2, 3])
+def test_paper_trials_of_stages_1_to_3_are_the_published_list(stage: int) -> None:
+    from envs.robonav.trials import load_trials
+
+    trials = load_trials(stage)  # "paper" is the default set
+    assert [[tuple(g) for g in t["goals"]] for t in trials] == PAPER_STAGES_1_3
+    assert all(t["start"] == [0.0, 0.0, 0.0] for t in trials), "trials start at the spawn"
+
+
+@pytest.mark.parametrize("points", ["dqn", "ddpg_test"])
+def test_paper_trials_of_stage_4_index_the_published_lists(points: str) -> None:
+    from envs.robonav.trials import load_trials
+
+    xs, ys = PAPER_STAGE4_X[points], PAPER_STAGE4_Y[points]
+    expected = [[(xs[i], ys[i]) for i in row] for row in PAPER_STAGE4_INDICES]
+    trials = load_trials(4, stage4_goals=points)
+    assert [[tuple(g) for g in t["goals"]] for t in trials] == expected
+    assert all(t["start"] == [-0.7, 0.0, 0.0] for t in trials), "stage 4 spawn"
+    # The DQN list is the default and the env's own stage-4 goal list.
+    if points == "dqn":
+        assert load_trials(4) == trials
+        np.testing.assert_array_equal(STAGE4_GOALS, np.stack([xs, ys], axis=1))
+
+
+def test_trial_loader_names_bad_arguments() -> None:
+    from envs.robonav.trials import load_trials
+
+    with pytest.raises(ValueError, match="trial_set"):
+        load_trials(1, "papers")
+    with pytest.raises(ValueError, match="stage4_goals"):
+        load_trials(4, stage4_goals="ddpg")
 
 
 def _assert_planner_reaches_all_goals(stage: int, n_trials: int | None) -> None:
