@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import random
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
@@ -12,9 +14,18 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from rlcore.checkpoint import (
+    CheckpointError,
+    numpy_legacy_from_json,
+    numpy_legacy_to_json,
+    python_rng_from_json,
+    python_rng_to_json,
+    read_checkpoint,
+    write_checkpoint,
+)
 from rlcore.config import BaseConfig
 from rlcore.logger import MetricsLogger, Progress
-from rlcore.rollout import EnvStepper, make_env, single_spaces
+from rlcore.rollout import EnvStepper, env_spec, make_env, remake_env, single_spaces
 
 Callback = Callable[["Agent"], Any]
 """Called after every environment step with the agent; returning False stops learn()."""
@@ -34,7 +45,8 @@ def resolve_device(device: str | torch.device) -> torch.device:
         ) from err
 
 
-def _space_text(space: gym.Space) -> str:
+def space_text(space: gym.Space) -> str:
+    """A space for error messages, with its type: "Box Box(-1.0, 1.0, (3,), float32)"."""
     return f"{type(space).__name__} {space}"
 
 
@@ -43,10 +55,30 @@ class Agent:
 
     `Agent(env, config=None, *, seed=None, device="auto", **overrides)`: env is a
     gymnasium Env, a VectorEnv or an id string; overrides are config fields by name.
+
+    A subclass that sets `algorithm` registers itself under that name (`Agent.registry`),
+    which is how `Agent.load` / `rlcore.load` find the class of a checkpoint. It provides
+    `_check_spaces`, `_build`, `_predict`, `_learn_loop`, `_state_objects` and `policy`,
+    and extends `state_dict` / `load_state_dict` with any state of its own.
     """
 
     algorithm: ClassVar[str] = ""
     config_class: ClassVar[type[BaseConfig]] = BaseConfig
+    registry: ClassVar[dict[str, type[Agent]]] = {}
+    """Algorithm name -> class, filled as the classes are defined."""
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        name = cls.__dict__.get("algorithm")  # only classes that name their own algorithm
+        if not name:
+            return
+        known = Agent.registry.get(name)
+        if known is not None and known.__qualname__ != cls.__qualname__:
+            raise TypeError(
+                f"{cls.__qualname__}: algorithm {name!r} is already registered by "
+                f"{known.__module__}.{known.__qualname__}"
+            )
+        Agent.registry[name] = cls
 
     def __init__(
         self,
@@ -88,7 +120,7 @@ class Agent:
         self._consts: dict[float, torch.Tensor] = {}  # see _const()
         self.logger = MetricsLogger()
         self._stepper: EnvStepper | None = None
-        self._session: _Session | None = None
+        self._session: LearnSession | None = None
         # Same seed -> same initial weights, without touching the caller's global RNG.
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
@@ -120,7 +152,7 @@ class Agent:
     def _require_box_obs(self, obs_space: gym.Space) -> None:
         if not isinstance(obs_space, gym.spaces.Box):
             raise TypeError(
-                f"{self.algorithm} needs a Box observation space, got {_space_text(obs_space)}"
+                f"{self.algorithm} needs a Box observation space, got {space_text(obs_space)}"
             )
 
     @property
@@ -216,7 +248,7 @@ class Agent:
             if checkpoint_every < 1:
                 raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
         self.logger.open(log_dir)
-        self._session = _Session(
+        self._session = LearnSession(
             agent=self,
             target=self.num_timesteps + int(total_timesteps),
             callback=callback,
@@ -238,7 +270,7 @@ class Agent:
             self.logger.close()
         return self
 
-    def _learn_loop(self, session: _Session) -> None:
+    def _learn_loop(self, session: LearnSession) -> None:
         raise NotImplementedError
 
     def _episode_finished(self, episode: dict[str, Any]) -> None:
@@ -271,7 +303,7 @@ class Agent:
             **extra,
         }
 
-    def _recent_rate(self, session: _Session) -> float:
+    def _recent_rate(self, session: LearnSession) -> float:
         """Steps per second since the previous metrics row (or the start of learn())."""
         now = time.perf_counter()
         last_time, last_steps = session.last_rate_mark
@@ -280,36 +312,123 @@ class Agent:
 
     # --- persistence ------------------------------------------------------------------------
 
+    def state_dict(self, *, include_buffer: bool = False) -> dict[str, Any]:
+        """Everything a checkpoint holds: ``{"meta": JSON-able dict, "tensors": {name:
+        state_dict}}``. Subclasses extend both parts (super() first).
+
+        `include_buffer=True` adds every RNG state (and, for off-policy agents, the replay
+        buffer), so that load_state_dict() and learn() continue bit-for-bit.
+        """
+        meta: dict[str, Any] = {
+            "algorithm": self.algorithm,
+            "config": self.config.to_dict(),
+            "counters": {"num_timesteps": self.num_timesteps, "num_updates": self.num_updates},
+            "seed": self.seed,
+            "env": env_spec(self.env),
+            "num_envs": self.num_envs,
+            "logger": self.logger.state_dict(),
+            "include_buffer": include_buffer,
+            "torch_version": torch.__version__,
+        }
+        tensors: dict[str, Any] = {
+            name: obj.state_dict() for name, obj in self._state_objects().items()
+        }
+        if include_buffer:
+            stepper = self._get_stepper()
+            tensors["rng"] = {
+                "torch": torch.get_rng_state(),
+                "agent_torch": self.torch_generator.get_state(),
+            }
+            meta["rng"] = {
+                "python": python_rng_to_json(random.getstate()),
+                "numpy_global": numpy_legacy_to_json(np.random.get_state()),  # noqa: NPY002
+                "agent": self.rng.bit_generator.state,
+                "env": stepper.rng_state(),
+            }
+            meta["at_episode_boundary"] = stepper.at_episode_boundary
+            meta["extra"] = {}
+        return {"meta": meta, "tensors": tensors}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what state_dict() gave, into an agent built with the same config.
+
+        ValueError when the tensors do not fit this agent's networks.
+        """
+        meta, tensors = state["meta"], state["tensors"]
+        try:
+            for name, obj in self._state_objects().items():
+                obj.load_state_dict(tensors[name])
+        except (KeyError, RuntimeError, ValueError) as err:
+            raise ValueError(
+                f"state does not match a {self.algorithm} with this config: {err}"
+            ) from None
+        counters = meta["counters"]
+        self.num_timesteps = int(counters["num_timesteps"])
+        self.num_updates = int(counters["num_updates"])
+        self.logger.load_state_dict(meta.get("logger", {}))
+        if meta.get("include_buffer"):
+            torch.set_rng_state(tensors["rng"]["torch"])
+            self.torch_generator.set_state(tensors["rng"]["agent_torch"])
+            rng = meta["rng"]
+            random.setstate(python_rng_from_json(rng["python"]))
+            np.random.set_state(numpy_legacy_from_json(rng["numpy_global"]))  # noqa: NPY002
+            self.rng.bit_generator.state = rng["agent"]
+            self._get_stepper().set_rng_state(rng["env"])
+
     def save(self, path: str | os.PathLike, *, include_buffer: bool = False) -> Path:
-        """Write weights, optimisers, config and counters (atomically, no pickle).
+        """Write state_dict() to `path` (atomically, no pickle: rlcore.checkpoint).
 
         `include_buffer=True` adds the replay buffer and every RNG state, so that load() and
         learn() continue bit-for-bit — exact when saved at an episode boundary.
         """
-        from rlcore.checkpoint import save_agent
-
-        return save_agent(self, path, include_buffer=include_buffer)
+        if include_buffer:
+            stepper = self._get_stepper()
+            if stepper.obs is not None and not stepper.at_episode_boundary:
+                warnings.warn(
+                    f"{path}: saved in the middle of an episode; after load() that episode "
+                    "restarts, so training will not retrace the uninterrupted run exactly. "
+                    "Save at an episode boundary (e.g. stop learn() with a callback) for an "
+                    "exact resume.",
+                    stacklevel=2,
+                )
+        state = self.state_dict(include_buffer=include_buffer)
+        return write_checkpoint(path, state["meta"], state["tensors"])
 
     @classmethod
     def load(cls, path: str | os.PathLike, env: Any = None, device: str | torch.device = "auto"):
-        """Rebuild an agent from `save()`; `env` defaults to re-making the saved env id."""
-        from rlcore.checkpoint import load_agent
+        """Rebuild an agent from `save()`; `env` defaults to re-making the saved env id.
 
-        return load_agent(path, env=env, device=device, expected=cls)
-
-    def _extra_state(self) -> dict[str, Any]:
-        """JSON-able training state beyond networks and counters (e.g. OU noise)."""
-        return {}
-
-    def _load_extra_state(self, state: dict[str, Any]) -> None:
-        return None
-
-    def _counters(self) -> dict[str, Any]:
-        return {"num_timesteps": self.num_timesteps, "num_updates": self.num_updates}
-
-    def _set_counters(self, counters: dict[str, Any]) -> None:
-        self.num_timesteps = int(counters["num_timesteps"])
-        self.num_updates = int(counters["num_updates"])
+        On an algorithm class (`TD3.load`) the file must hold that algorithm; on a base
+        class (`Agent.load`) the class is looked up in `Agent.registry` by the saved name.
+        """
+        meta, tensors = read_checkpoint(path)
+        name = meta.get("algorithm")
+        if cls.algorithm:
+            if name != cls.algorithm:
+                raise CheckpointError(
+                    f"{path}: holds a {name} agent, cannot load it as {cls.algorithm}"
+                )
+            agent_class = cls
+        else:
+            agent_class = Agent.registry.get(name)
+            if agent_class is None or not issubclass(agent_class, cls):
+                known = ", ".join(sorted(Agent.registry)) or "none"
+                raise CheckpointError(
+                    f"{path}: unknown algorithm {name!r} for {cls.__name__}.load (registered: "
+                    f"{known}; an algorithm registers when its module is imported)"
+                )
+        if env is None:
+            try:
+                env = remake_env(meta.get("env"))
+            except ValueError as err:
+                raise CheckpointError(f"{path}: {err}. Pass env= to load().") from None
+        config = agent_class.config_class.from_dict(meta["config"])
+        agent = agent_class(env, config, seed=meta["seed"], device=device)
+        try:
+            agent.load_state_dict({"meta": meta, "tensors": tensors})
+        except ValueError as err:
+            raise CheckpointError(f"{path}: {err}") from None
+        return agent
 
     def __repr__(self) -> str:
         return (
@@ -318,8 +437,12 @@ class Agent:
         )
 
 
-class _Session:
-    """State of one learn() call: its target step, callback, progress bar and checkpoints."""
+class LearnSession:
+    """State of one learn() call: its target step, callback, progress bar and checkpoints.
+
+    learn() builds one and hands it to the subclass's `_learn_loop(session)`, which calls
+    `session.after_step()` after each step (or batch of steps) and stops when it is False.
+    """
 
     def __init__(self, agent: Agent, target: int, callback, progress, checkpoint_every):
         self.agent = agent

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from rlcore.agent import _space_text
+from rlcore.agent import space_text
 from rlcore.config import DDPGConfig
 from rlcore.exploration import current_scale, make_noise
 from rlcore.nn import Actor, EnsembleCritic
@@ -45,11 +45,11 @@ class DDPG(OffPolicyAgent):
         self._require_box_obs(obs_space)
         if not isinstance(action_space, gym.spaces.Box):
             raise TypeError(
-                f"{self.algorithm} needs a Box action space, got {_space_text(action_space)}"
+                f"{self.algorithm} needs a Box action space, got {space_text(action_space)}"
             )
         if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
             raise TypeError(
-                f"{self.algorithm} needs a bounded Box action space, got {_space_text(action_space)}"
+                f"{self.algorithm} needs a bounded Box action space, got {space_text(action_space)}"
             )
 
     def _build(self) -> None:
@@ -273,8 +273,13 @@ class DDPG(OffPolicyAgent):
             "critic_optimizer": self.critic_optimizer,
         }
 
-    def _extra_state(self) -> dict[str, Any]:
-        return {"noise": self.noise.state_dict()}
+    def state_dict(self, *, include_buffer: bool = False) -> dict[str, Any]:
+        state = super().state_dict(include_buffer=include_buffer)
+        if include_buffer:  # the exploration noise's state (OU) belongs to exact resume
+            state["meta"]["extra"]["noise"] = self.noise.state_dict()
+        return state
 
-    def _load_extra_state(self, state: dict[str, Any]) -> None:
-        self.noise.load_state_dict(state.get("noise", {}))
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        if state["meta"].get("include_buffer"):
+            self.noise.load_state_dict(state["meta"].get("extra", {}).get("noise", {}))

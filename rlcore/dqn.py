@@ -10,7 +10,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from rlcore.agent import _space_text
+from rlcore.agent import space_text
 from rlcore.config import DQNConfig, schedule_value
 from rlcore.nn import QNetwork
 from rlcore.off_policy import OffPolicyAgent
@@ -34,7 +34,7 @@ class DQN(OffPolicyAgent):
     def _check_spaces(self, obs_space: gym.Space, action_space: gym.Space) -> None:
         self._require_box_obs(obs_space)
         if not isinstance(action_space, gym.spaces.Discrete):
-            raise TypeError(f"DQN needs a Discrete action space, got {_space_text(action_space)}")
+            raise TypeError(f"DQN needs a Discrete action space, got {space_text(action_space)}")
 
     def _build(self) -> None:
         cfg = self.config
@@ -177,9 +177,11 @@ class DQN(OffPolicyAgent):
     def _state_objects(self) -> dict[str, Any]:
         return {"q_net": self.q_net, "q_target": self.q_target, "optimizer": self.optimizer}
 
-    def _counters(self) -> dict[str, Any]:
-        return {**super()._counters(), "target_updates": self._target_updates}
+    def state_dict(self, *, include_buffer: bool = False) -> dict[str, Any]:
+        state = super().state_dict(include_buffer=include_buffer)
+        state["meta"]["counters"]["target_updates"] = self._target_updates
+        return state
 
-    def _set_counters(self, counters: dict[str, Any]) -> None:
-        super()._set_counters(counters)
-        self._target_updates = int(counters["target_updates"])
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self._target_updates = int(state["meta"]["counters"]["target_updates"])

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from rlcore.agent import Agent, _Session
+from rlcore.agent import Agent, LearnSession
 from rlcore.buffers import ReplayBuffer
 from rlcore.config import OffPolicyConfig
 
@@ -102,7 +102,7 @@ class OffPolicyAgent(Agent):
 
     # --- the loop -------------------------------------------------------------------------
 
-    def _learn_loop(self, session: _Session) -> None:
+    def _learn_loop(self, session: LearnSession) -> None:
         cfg = self.config
         stepper = self._get_stepper()
         running = self.num_timesteps < session.target
@@ -163,16 +163,20 @@ class OffPolicyAgent(Agent):
         interval = self.config.log_interval
         self._next_log = (self.num_timesteps // interval + 1) * interval
 
-    # --- checkpoint hooks -----------------------------------------------------------------
+    # --- checkpoints ----------------------------------------------------------------------
 
-    def _counters(self) -> dict[str, Any]:
-        return {
-            **super()._counters(),
-            "train_rounds": self._train_rounds,
-            "next_log": self._next_log,
-        }
+    def state_dict(self, *, include_buffer: bool = False) -> dict[str, Any]:
+        """Agent.state_dict plus the training-round and logging counters (and the buffer)."""
+        state = super().state_dict(include_buffer=include_buffer)
+        state["meta"]["counters"].update(train_rounds=self._train_rounds, next_log=self._next_log)
+        if include_buffer:
+            state["tensors"]["buffer"] = self.buffer.state_dict()
+        return state
 
-    def _set_counters(self, counters: dict[str, Any]) -> None:
-        super()._set_counters(counters)
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        counters = state["meta"]["counters"]
         self._train_rounds = int(counters["train_rounds"])
         self._next_log = int(counters["next_log"])
+        if "buffer" in state["tensors"]:
+            self.buffer.load_state_dict(state["tensors"]["buffer"])

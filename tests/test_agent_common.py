@@ -163,14 +163,11 @@ def test_save_load_round_trip(cls, tmp_path):
     obs = np.stack([gym.make(ENV[cls]).reset(seed=s)[0] for s in range(5)])
     np.testing.assert_array_equal(loaded.act(obs), agent.act(obs))
     assert type(rlcore.load(path)) is cls
-    for name, obj in agent._state_objects().items():
-        if isinstance(obj, torch.nn.Module):
-            for (k, v), w in zip(
-                obj.state_dict().items(),
-                loaded._state_objects()[name].state_dict().values(),
-                strict=True,
-            ):
-                assert torch.equal(v, w), (name, k)
+    saved, back = agent.state_dict()["tensors"], loaded.state_dict()["tensors"]
+    assert saved.keys() == back.keys()
+    for name, tensors in saved.items():
+        for (k, v), w in zip(tensors.items(), back[name].values(), strict=True):
+            assert torch.equal(v, w), (name, k)
 
 
 def test_target_networks_keep_their_lag(tmp_path):
@@ -301,8 +298,6 @@ def test_reload_keeps_time_limit_and_vector_env(tmp_path):
 def test_unregistered_env_id_is_refused_without_importing(tmp_path, monkeypatch):
     import json
 
-    from rlcore import checkpoint
-
     path = make(DQN).save(tmp_path / "a.pt")
     blob = torch.load(path, weights_only=True)
     meta = json.loads(blob["meta"])
@@ -312,7 +307,7 @@ def test_unregistered_env_id_is_refused_without_importing(tmp_path, monkeypatch)
     imported = []
     monkeypatch.setattr("builtins.__import__", _spy_import(imported))
     with pytest.raises(CheckpointError, match=r"not a registered Gymnasium id"):
-        checkpoint.load_agent(tmp_path / "b.pt")
+        rlcore.load(tmp_path / "b.pt")
     monkeypatch.undo()
     assert "this" not in imported
 

@@ -1,0 +1,164 @@
+"""SHA-1 digests of trained parameters: the check that a refactor changed no number.
+
+Run: `python -m benchmarks.digests` (about a minute on one core). Each case trains a small
+agent with every setting that shapes the update spelled out (so a change of defaults does
+not move the digest), then hashes, in a fixed order, every tensor of the online and target
+networks (parameters and buffers) and of the optimisers' states, and separately the logged
+training metrics. Run it before and after a change that must not alter training (e.g. in a
+`git worktree` of the base commit) and compare the lines: any difference in any bit of any
+parameter changes the digest.
+
+Only public attributes are read (`actor`, `critic_target`, `optimizer`, ...), so the script
+runs unchanged on older and newer checkouts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from rlcore import DDPG, DQN, TD3
+
+torch.set_num_threads(1)
+
+# Networks and optimisers hashed per algorithm, by attribute name (their state_dict()).
+STATE = {
+    "actor_critic": (
+        "actor",
+        "critic",
+        "actor_target",
+        "critic_target",
+        "actor_optimizer",
+        "critic_optimizer",
+    ),
+    "dqn": ("q_net", "q_target", "optimizer"),
+}
+METRICS = ("critic_loss", "actor_loss", "q_mean", "loss", "ep_return_mean")
+
+
+def _actor_critic(cls, seed: int, **extra):
+    """Zoo-like Pendulum settings, learning_starts 100: 400 updates in learn(500)."""
+    settings = dict(
+        actor_hidden=(64, 64),
+        critic_hidden=(64, 64),
+        batch_size=64,
+        learning_starts=100,
+        buffer_size=10_000,
+        actor_lr=1e-3,
+        critic_lr=1e-3,
+        tau=0.005,
+        gamma=0.98,
+        train_freq=1,
+        gradient_steps=1,
+        action_noise=0.1,
+        noise_type="gaussian",
+        noise_schedule=None,
+        epsilon_schedule=None,
+        batch_norm=False,
+        critic_weight_decay=0.0,
+        final_layer_init=None,
+        max_grad_norm=None,
+        log_interval=100,
+        flush_denormal=True,
+    )
+    if cls is TD3:
+        settings.update(n_critics=2, policy_delay=2, target_policy_noise=0.2, target_noise_clip=0.5)
+    else:
+        settings.update(n_critics=1, policy_delay=1, target_policy_noise=0.0)
+    settings.update(extra)
+    return cls(gym.make("Pendulum-v1"), seed=seed, device="cpu", **settings), 500
+
+
+def _dqn(seed: int, **extra):
+    """Zoo-like CartPole Double DQN settings: 768 updates in learn(100 + 4 * 768)."""
+    settings = dict(
+        hidden=(64, 64),
+        learning_rate=2.3e-3,
+        batch_size=64,
+        buffer_size=10_000,
+        learning_starts=100,
+        gamma=0.99,
+        tau=1.0,
+        train_freq=4,
+        gradient_steps=1,
+        target_update_interval=200,
+        exploration_schedule=((0, 1.0), (500, 0.04)),
+        double=True,
+        dueling=False,
+        loss="huber",
+        max_grad_norm=10.0,
+        log_interval=500,
+        flush_denormal=True,
+    )
+    settings.update(extra)
+    return DQN(gym.make("CartPole-v1"), seed=seed, device="cpu", **settings), 100 + 4 * 768
+
+
+# name -> (factory, hand-written gradients on?). The autograd cases build the same agent
+# and set `agent.manual_backward = False` before training.
+CASES = {
+    "TD3 Pendulum": (lambda: _actor_critic(TD3, 0), True),
+    "TD3 Pendulum autograd": (lambda: _actor_critic(TD3, 0), False),
+    "TD3 Pendulum clip 1.0": (lambda: _actor_critic(TD3, 1, max_grad_norm=1.0), True),
+    "DDPG Pendulum": (lambda: _actor_critic(DDPG, 0), True),
+    "DDPG Pendulum autograd": (lambda: _actor_critic(DDPG, 0), False),
+    "DDPG Pendulum BatchNorm L2": (
+        lambda: _actor_critic(
+            DDPG, 2, batch_norm=True, critic_weight_decay=1e-2, final_layer_init=3e-3
+        ),
+        True,  # BatchNorm has no hand-written backward: autograd either way
+    ),
+    "Double DQN CartPole": (lambda: _dqn(0), True),
+    "Double DQN CartPole autograd": (lambda: _dqn(0), False),
+    "DQN CartPole mse": (lambda: _dqn(1, double=False, loss="mse"), True),
+}
+
+
+def _hash_state(h, obj) -> None:
+    for name, value in sorted(obj.state_dict().items()):
+        h.update(name.encode())
+        if isinstance(value, torch.Tensor):
+            h.update(str(value.dtype).encode())
+            h.update(value.detach().cpu().contiguous().numpy().tobytes())
+        else:
+            h.update(repr(value).encode())
+
+
+def digest(case: str) -> tuple[str, str]:
+    """(parameter digest, metrics digest) of one case after training."""
+    factory, manual = CASES[case]
+    agent, steps = factory()
+    if not manual:
+        agent.manual_backward = False
+    agent.learn(steps)
+    names = STATE["dqn" if isinstance(agent, DQN) else "actor_critic"]
+    h = hashlib.sha1()
+    for name in names:
+        h.update(name.encode())
+        _hash_state(h, getattr(agent, name))
+    m = hashlib.sha1()
+    for row in agent.history:
+        for key in METRICS:
+            if key in row:
+                m.update(f"{key}={np.float64(row[key]).hex()};".encode())
+    return h.hexdigest(), m.hexdigest()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--case", action="append", choices=sorted(CASES), help="default: all")
+    args = parser.parse_args()
+    for case in args.case or list(CASES):
+        params, metrics = digest(case)
+        print(f"{case:30s} params {params}  metrics {metrics}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
