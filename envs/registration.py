@@ -28,5 +28,9 @@ def register_all() -> None:
     for stage in (1, 2, 3, 4):
         register_batched(f"rlcore/RoboNav-Stage{stage}-v0", RoboNavCore, stage=stage)
 
+    from envs import soccer
+
+    soccer.register("rlcore/SoccerNav-v0")  # its own Env subclass adds the "human" render mode
+
 
 register_all()
