@@ -318,13 +318,13 @@ def group_by_variant(
     """Results per `spec.params["variant"]`, each list by seed; keys in the variant table's
     order (variants that finished no run are left out), any others after, as first seen."""
     groups: dict[str, list[RunResult]] = {}
-    for r in sorted(results, key=lambda r: r.spec.seed):
+    for r in results:
         if "variant" not in r.spec.params:
             raise KeyError(f"run {r.spec.run_id} has no params['variant'] (not from run_specs)")
         groups.setdefault(r.spec.params["variant"], []).append(r)
     order = [k for k in (variants or {}) if k in groups]
     order += [k for k in groups if k not in order]
-    return {k: groups[k] for k in order}
+    return {k: sorted(groups[k], key=lambda r: r.spec.seed) for k in order}
 
 
 def _mean_finite(values: Sequence[Any]) -> float | None:
@@ -421,10 +421,10 @@ def training_curves(
             {f"{smooth}-episode average": curves[highlight]},
             x=episodes,
             smooth=smooth,
-            raw="per episode",
+            raw="each episode",
             hlines=hlines,
         )
-        axes[0].set_title(f"{label[highlight]}: mean of {n} seeds, 95% band")
+        axes[0].set_title(f"{label[highlight]}: mean of {n} seed{'s' * (n != 1)}, 95% band")
     draw_curves(
         axes[-1], {label[k]: c for k, c in curves.items()}, x=episodes, smooth=smooth, hlines=hlines
     )

@@ -235,7 +235,7 @@ def draw_curves(
 ) -> Any:
     """Draw learning curves on `ax`: per label the runs (a (runs, points) array, or per-run
     curves cut to the shortest) as their mean (or IQM) with a bootstrap band; `smooth`
-    applies a trailing moving average to each run first, and `raw` (a legend suffix) also
+    applies a trailing moving average to each run first, and `raw` (its legend label) also
     draws the unsmoothed mean faintly; `hlines` marks reference levels such as the paper's."""
     for label, runs in curves.items():
         try:
@@ -246,7 +246,7 @@ def draw_curves(
         band = aggregate_curves(smoothed, statistic=statistic, confidence=confidence)
         xs = np.arange(arr.shape[1]) if x is None else np.asarray(x)[: arr.shape[1]]
         if raw is not None and smooth:
-            (line,) = ax.plot(xs, arr.mean(0), alpha=0.35, lw=0.8, label=f"{label}, {raw}")
+            (line,) = ax.plot(xs, arr.mean(0), alpha=0.35, lw=0.8, label=raw)
             color = line.get_color()
         else:
             color = None

@@ -10,15 +10,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
-import torch
 
-import envs  # noqa: F401  (registers the toy ids)
 from envs.toy import analytic_policy_gradient
+from experiments import common
+from experiments.common import Variant
 from experiments.report import Comparison, Report, new_figure, save_figure
 from experiments.runner import ReportContext, RunResult, RunSpec
-from rlcore import DDPG, DQN, REINFORCE, TD3, evaluate
 
 NAME = "sanity"
 TITLE = "Sanity: learned vs analytic answers on toy MDPs"
@@ -59,65 +57,72 @@ BANDIT_LOGITS = [0.5, -0.2, 0.1, 0.0, 0.3]
 LQR_STATES = [-0.8, -0.3, 0.3, 0.8]
 
 
+_LQR_ENV = {"max_episode_steps": 10}
+_MAXBIAS_ENV = {"n_actions": 10}
+# Budgets in timesteps (the bandit's episodes are one step each). Every run also reads a
+# value off the trained agent, so execute() dispatches on the variant's `task` param.
+VARIANTS: dict[str, Variant] = {
+    "chain-ddqn": Variant(
+        "Double DQN, chain",
+        "DQN",
+        CHAIN,
+        budget=4_000,
+        quick_budget=2_000,
+        env_id="rlcore/Chain-v0",
+        params={"task": "chain"},
+    ),
+    "maxbias-dqn": Variant(
+        "DQN, max-bias MDP",
+        "DQN",
+        {**MAXBIAS, "double": False},
+        _MAXBIAS_ENV,
+        budget=1_500,
+        env_id="rlcore/MaxBias-v0",
+        params={"task": "maxbias"},
+    ),
+    "maxbias-ddqn": Variant(
+        "Double DQN, max-bias MDP",
+        "DQN",
+        {**MAXBIAS, "double": True},
+        _MAXBIAS_ENV,
+        budget=1_500,
+        env_id="rlcore/MaxBias-v0",
+        params={"task": "maxbias"},
+    ),
+    "bandit-reinforce": Variant(
+        "REINFORCE, bandit",
+        "REINFORCE",
+        {"hidden": (), "learning_rate": 0.05},
+        budget=3_000,
+        env_id="rlcore/Bandit-v0",
+        params={"task": "bandit"},
+    ),
+    "lqr-td3": Variant(
+        "TD3, LQR",
+        "TD3",
+        LQR,
+        _LQR_ENV,
+        budget=10_000,
+        quick_budget=4_000,
+        env_id="rlcore/LQR-v0",
+        params={"task": "lqr"},
+    ),
+    "lqr-ddpg": Variant(
+        "DDPG, LQR",
+        "DDPG",
+        DDPG_LQR,
+        _LQR_ENV,
+        budget=10_000,
+        quick_budget=4_000,
+        env_id="rlcore/LQR-v0",
+        params={"task": "lqr"},
+    ),
+}
+
+
 def runs(quick: bool, seeds: int) -> list[RunSpec]:
-    lqr_steps = 4_000 if quick else 10_000
-    specs = []
-    for s in range(seeds):
-        specs += [
-            RunSpec(
-                f"chain-ddqn-s{s}",
-                "DQN",
-                "rlcore/Chain-v0",
-                s,
-                2_000 if quick else 4_000,
-                config=CHAIN,
-            ),
-            RunSpec(
-                f"maxbias-dqn-s{s}",
-                "DQN",
-                "rlcore/MaxBias-v0",
-                s,
-                1_500,
-                config={**MAXBIAS, "double": False},
-                env_kwargs={"n_actions": 10},
-            ),
-            RunSpec(
-                f"maxbias-ddqn-s{s}",
-                "DQN",
-                "rlcore/MaxBias-v0",
-                s,
-                1_500,
-                config={**MAXBIAS, "double": True},
-                env_kwargs={"n_actions": 10},
-            ),
-            RunSpec(
-                f"bandit-reinforce-s{s}",
-                "REINFORCE",
-                "rlcore/Bandit-v0",
-                s,
-                3_000,
-                config={"hidden": (), "learning_rate": 0.05},
-            ),
-            RunSpec(
-                f"lqr-td3-s{s}",
-                "TD3",
-                "rlcore/LQR-v0",
-                s,
-                lqr_steps,
-                config=LQR,
-                env_kwargs={"max_episode_steps": 10},
-            ),
-            RunSpec(
-                f"lqr-ddpg-s{s}",
-                "DDPG",
-                "rlcore/LQR-v0",
-                s,
-                lqr_steps,
-                config=DDPG_LQR,
-                env_kwargs={"max_episode_steps": 10},
-            ),
-        ]
-    return specs
+    """Every (variant, seed) run; RLCORE_SANITY_BUDGET overrides the budgets."""
+    return common.run_specs(VARIANTS, paper=NAME, quick=quick, seeds=seeds)
 
 
 class LinearPolicy:
@@ -131,12 +136,11 @@ class LinearPolicy:
 
 
 def _chain(spec: RunSpec, run_dir: Path) -> dict:
-    env = gym.make(spec.env_id, **spec.env_kwargs)
-    agent = DQN(env, seed=spec.seed, **spec.config).learn(spec.budget, log_dir=run_dir)
-    agent.save(run_dir / "agent.pt")
-    n = env.observation_space.shape[0]
+    agent, _ = common.train_agent(spec, run_dir)
+    core = agent.env.unwrapped.core
+    n = agent.observation_space.shape[0]
     learned = agent.q_values(np.eye(n, dtype=np.float32))[:-1]
-    optimal = env.unwrapped.core.optimal_q(spec.config["gamma"])[:-1]
+    optimal = core.optimal_q(spec.config["gamma"])[:-1]
     return {
         "q": learned.tolist(),
         "q_star": optimal.tolist(),
@@ -152,8 +156,17 @@ def maxbias_estimate(
     Q(A, right) is learned only through the bootstrap target max_b Q(B, b), whose truth is
     -0.1: vanilla DQN's max over noisy estimates is biased up (van Hasselt 2010).
     """
-    env = gym.make("rlcore/MaxBias-v0", n_actions=10)
-    agent = DQN(env, seed=seed, **{**MAXBIAS, "double": double})
+    key = "maxbias-ddqn" if double else "maxbias-dqn"
+    v = VARIANTS[key]
+    spec = RunSpec(
+        f"{key}-s{seed}",
+        v.algorithm,
+        v.env_id,
+        seed,
+        steps,
+        config=v.config,
+        env_kwargs=v.env_kwargs,
+    )
     right = np.arange(1, 10, 2)  # odd actions in A go right (envs/toy.py)
     trace = []
 
@@ -161,10 +174,9 @@ def maxbias_estimate(
         if a.num_timesteps > steps // 2 and a.num_timesteps % 10 == 0:
             trace.append(a.q_values(np.eye(3, dtype=np.float32))[0, right].mean())
 
-    agent.learn(steps, callback=record, log_dir=run_dir)
-    if run_dir is not None:
-        agent.save(run_dir / "agent.pt")
-    return float(np.mean(trace)), float(env.unwrapped.core.true_q(MAXBIAS["gamma"])[0, 1])
+    agent, _ = common.train_agent(spec, run_dir, callback=record)
+    truth = agent.env.unwrapped.core.true_q(MAXBIAS["gamma"])[0, 1]
+    return float(np.mean(trace)), float(truth)
 
 
 def _maxbias(spec: RunSpec, run_dir: Path) -> dict:
@@ -173,10 +185,12 @@ def _maxbias(spec: RunSpec, run_dir: Path) -> dict:
 
 
 def _bandit(spec: RunSpec, run_dir: Path) -> dict:
-    env = gym.make(spec.env_id, **spec.env_kwargs)
+    import torch  # the probe sets the policy's logits by hand
+
+    env = common.make_env(spec.env_id, spec.env_kwargs)
     core = env.unwrapped.core
     # 1) The gradient estimate at fixed logits, against the analytic softmax gradient.
-    probe = REINFORCE(env, seed=spec.seed, hidden=(), baseline="none")
+    probe = common.agent_class("REINFORCE")(env, seed=spec.seed, hidden=(), baseline="none")
     with torch.no_grad():
         probe.actor[0].weight.zero_()
         probe.actor[0].bias.copy_(torch.tensor(BANDIT_LOGITS))
@@ -186,9 +200,7 @@ def _bandit(spec: RunSpec, run_dir: Path) -> dict:
     estimate = (-probe.actor[0].bias.grad).numpy()
     analytic = analytic_policy_gradient(np.array(BANDIT_LOGITS), core.means)
     # 2) Training: does the learned policy pick the best arm?
-    agent = REINFORCE(gym.make(spec.env_id, **spec.env_kwargs), seed=spec.seed, **spec.config)
-    agent.learn(spec.budget, log_dir=run_dir)
-    agent.save(run_dir / "agent.pt")
+    agent, _ = common.train_agent(spec, run_dir)
     with torch.no_grad():
         probs = torch.softmax(agent.actor(torch.ones(1, 1)), dim=1)[0].numpy()
     return {
@@ -202,14 +214,13 @@ def _bandit(spec: RunSpec, run_dir: Path) -> dict:
 
 
 def _lqr(spec: RunSpec, run_dir: Path) -> dict:
-    env = gym.make(spec.env_id, **spec.env_kwargs)
-    cls = TD3 if spec.algorithm == "TD3" else DDPG
-    agent = cls(env, seed=spec.seed, **spec.config).learn(spec.budget, log_dir=run_dir)
-    agent.save(run_dir / "agent.pt")
-    gain = env.unwrapped.core.optimal_gain(agent.config.gamma)
+    from rlcore import evaluate
+
+    agent, _ = common.train_agent(spec, run_dir)
+    gain = agent.env.unwrapped.core.optimal_gain(agent.config.gamma)
     eval_seed = 123
-    optimum = -evaluate(LinearPolicy(gain), gym.make(spec.env_id), 50, seed=eval_seed).mean
-    learned = -evaluate(agent, gym.make(spec.env_id), 50, seed=eval_seed).mean
+    optimum = -evaluate(LinearPolicy(gain), common.make_env(spec.env_id), 50, seed=eval_seed).mean
+    learned = -evaluate(agent, common.make_env(spec.env_id), 50, seed=eval_seed).mean
     states = np.array(LQR_STATES, dtype=np.float32)[:, None]
     return {
         "cost": learned,
@@ -221,21 +232,24 @@ def _lqr(spec: RunSpec, run_dir: Path) -> dict:
     }
 
 
+TASKS = {"chain": _chain, "maxbias": _maxbias, "bandit": _bandit, "lqr": _lqr}
+
+
 def execute(spec: RunSpec, run_dir: Path) -> dict:
-    task = spec.run_id.split("-")[0]
-    return {"chain": _chain, "maxbias": _maxbias, "bandit": _bandit, "lqr": _lqr}[task](
-        spec, run_dir
-    )
-
-
-def _by(results: list[RunResult], prefix: str) -> list[dict]:
-    return [r.metrics for r in results if r.spec.run_id.startswith(prefix)]
+    """Train the variant's agent and compare what it learned with the analytic answer."""
+    return TASKS[spec.params["task"]](spec, run_dir)
 
 
 def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> None:
+    """Each toy's learned answer beside the analytic one, and the learned LQR policies."""
+    groups = common.group_by_variant(results, VARIANTS)
+
+    def by(key: str) -> list[dict]:
+        return [r.metrics for r in groups.get(key, [])]
+
     doc = Report(out_dir, context, results)
     lines = []
-    chain = _by(results, "chain-")
+    chain = by("chain-ddqn")
     if chain:
         q_star = np.array(chain[0]["q_star"])
         q = np.mean([m["q"] for m in chain], axis=0)
@@ -251,7 +265,7 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
             "chain_error", [Comparison("max |Q - Q*|", errs, paper=0.0, note="target 0")]
         )
         lines.append(f"chain: max |Q - Q*| = {np.mean(errs):.2e} (mean over seeds)")
-    plain, double = _by(results, "maxbias-dqn-"), _by(results, "maxbias-ddqn-")
+    plain, double = by("maxbias-dqn"), by("maxbias-ddqn")
     if plain and double:
         truth = plain[0]["q_right_true"]
         doc.section(
@@ -282,7 +296,7 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
             f"max-bias: Q(A, right) DQN {np.mean([m['q_right'] for m in plain]):+.3f}, "
             f"Double DQN {np.mean([m['q_right'] for m in double]):+.3f} (true {truth:+.3f})"
         )
-    bandit = _by(results, "bandit-")
+    bandit = by("bandit-reinforce")
     if bandit:
         est = np.mean([m["gradient_estimate"] for m in bandit], axis=0)
         ana = np.array(bandit[0]["gradient_analytic"])
@@ -309,7 +323,7 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
             f"bandit: max |grad error| = {np.mean([m['gradient_max_abs_error'] for m in bandit]):.4f}, P(best arm) = {np.mean([m['p_best_arm'] for m in bandit]):.3f}"
         )
     for algo in ("td3", "ddpg"):
-        lqr = _by(results, f"lqr-{algo}-")
+        lqr = by(f"lqr-{algo}")
         if not lqr:
             continue
         opt = lqr[0]["cost_optimal"]
@@ -338,12 +352,12 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
         lines.append(
             f"lqr {algo}: cost {np.mean([m['cost'] for m in lqr]):.3f} vs optimum {opt:.3f}"
         )
-    if lqr := _by(results, "lqr-td3-"):
+    if lqr := by("lqr-td3"):
         fig, ax = new_figure()
         xs = np.linspace(-1, 1, 5)
         ax.plot(xs, -lqr[0]["gain"][0] * xs, "k--", label="-Kx (Riccati)")
         for algo in ("td3", "ddpg"):
-            for m in _by(results, f"lqr-{algo}-"):
+            for m in by(f"lqr-{algo}"):
                 ax.plot(LQR_STATES, m["actions"], "o", alpha=0.6, label=f"{algo.upper()} seed")
         ax.set_xlabel("state x")
         ax.set_ylabel("action u")
