@@ -282,9 +282,9 @@ def train_agent(
     history's own steps_per_s covers only the last log interval)."""
     import torch
 
+    cls = agent_class(spec.algorithm)
     if env is None:
         env = make_env(spec.env_id, spec.env_kwargs, int(spec.params.get("num_envs", 1)))
-    cls = agent_class(spec.algorithm)
     steps = budget_timesteps(spec, env, episode_steps)
     torch.manual_seed(spec.seed)
     agent = cls(env, seed=spec.seed, device=device, **spec.config)

@@ -71,6 +71,14 @@ def test_default_budget_and_full_override(monkeypatch):
     assert sum(s.budget for s in specs) * attitude.EPISODE_STEPS == 292_000
     assert by_id["paper-s0"].config["action_noise"] == 0.2
     assert by_id["paper-s0"].config["target_policy_noise"] == 0.2
+    # The spec a stored run was made from: any extra field would make it stale on resume.
+    assert dict(by_id["paper-s0"].params) == {"variant": "paper", "eval_angles": 100}
+    assert by_id["pd-failure-s0"].budget == 0 and by_id["pd-failure-s0"].budget_unit == "episodes"
+    assert by_id["strong-failure-s2"].env_kwargs == {
+        "obs_scale": [5.0, 5.0],
+        "actuator_failure": True,
+    }
     monkeypatch.setenv("RLCORE_ATTITUDE_BUDGET", "full")
     full = [s for s in attitude.runs(quick=False, seeds=5) if s.algorithm == "TD3"]
     assert len(full) == 20 and {s.budget for s in full} == {900}
+    assert len([s for s in attitude.runs(quick=False, seeds=5) if s.algorithm == "PD"]) == 2

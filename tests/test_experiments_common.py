@@ -214,6 +214,16 @@ def test_train_agent_writes_the_run_folder(tmp_path):
     assert again["train_returns"] == metrics["train_returns"]
 
 
+def test_train_agent_vectorises_with_num_envs(tmp_path):
+    config = {"learning_starts": 50, "batch_size": 16, "buffer_size": 1_000}
+    spec = RunSpec("v-s0", "DQN", "rlcore/Chain-v0", 0, 200, config=config, params={"num_envs": 4})
+    agent, metrics = common.train_agent(spec, None)
+    assert agent.num_envs == 4 and metrics["timesteps"] == 200
+    assert metrics["budget_used"] == 200, "a timesteps budget is used in timesteps"
+    with pytest.raises(ValueError, match="PD"):
+        common.train_agent(RunSpec("p-s0", "PD", "rlcore/Chain-v0", 0, 1), None)
+
+
 def test_paper_modules_import_without_torch():
     # Report code runs in the driver: it must not pay torch's import (nor pull it in before
     # the runner limits a worker's threads).
