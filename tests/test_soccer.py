@@ -429,3 +429,20 @@ def test_viewer_restarts_after_a_collision():
     assert viewer.counts["collisions"] == 1 and len(viewer.trail) == 1
     np.testing.assert_allclose(viewer.core.goal[0], [2.0, 0.0])
     assert viewer.core.obstacles(0).tolist() == [[0.25, 0.0]]
+
+
+def test_viewer_loads_an_rlcore_checkpoint(tmp_path):
+    """experiments.soccer_viewer turns a saved agent into act(obs) with the matching
+    observation setting (4-d here), and its actions drive the headless viewer."""
+    import rlcore
+    from experiments.soccer_viewer import load_policy
+
+    agent = rlcore.REINFORCE(gym.make(ENV_ID, n_obstacles=1), seed=0, hidden=(7,))
+    path = agent.save(tmp_path / "soccer_agent")
+    act, with_obstacles = load_policy(str(path))
+    assert with_obstacles is True
+    obs = np.array([1.0, 0.5, 2.0, -0.5], dtype=np.float32)
+    assert act(obs) == int(agent.act(obs))
+    viewer = headless_viewer(act=act, obs_with_obstacles=with_obstacles)
+    viewer.tick()
+    assert len(viewer.trail) in (1, 2)  # moved one step, or restarted after a contact

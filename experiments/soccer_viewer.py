@@ -1,0 +1,57 @@
+"""The SoccerNav interactive viewer driven by a trained rlcore checkpoint.
+
+`python -m experiments.soccer_viewer --policy PATH` (left click: target, right click: add
+an obstacle, middle click: remove one). The viewer itself (`envs.soccer.SoccerViewer`) takes
+any `act(obs)` callable; this module only loads the checkpoint, since envs may not import
+rlcore. Without `--policy` the greedy heading controller drives, as in `python -m envs.soccer`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+import rlcore
+from envs.soccer import SoccerViewer
+
+
+def load_policy(path: str, deterministic: bool = True) -> tuple[Callable[[np.ndarray], int], bool]:
+    """`(act, obs_with_obstacles)` of an rlcore checkpoint trained on SoccerNav.
+
+    The observation shape decides the viewer's setting: (2,) target only, (4,) with the
+    nearest obstacle. Any other spaces are an error naming them.
+    """
+    agent = rlcore.load(path)
+    obs_shape = agent.observation_space.shape
+    if obs_shape not in ((2,), (4,)) or agent.action_space != gym.spaces.Discrete(3):
+        raise ValueError(
+            f"{path}: not a SoccerNav policy: observation space {agent.observation_space}, "
+            f"action space {agent.action_space} (need shape (2,) or (4,) and Discrete(3))"
+        )
+
+    def act(obs: np.ndarray) -> int:
+        return int(agent.act(obs, deterministic=deterministic))
+
+    return act, obs_shape == (4,)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m experiments.soccer_viewer")
+    parser.add_argument("--policy", help="rlcore checkpoint (default: greedy controller)")
+    parser.add_argument("--obstacles", type=int, default=0, help="random obstacles at start")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--stochastic", action="store_true", help="sample the policy's actions")
+    args = parser.parse_args(argv)
+    act, with_obstacles = None, None
+    if args.policy:
+        act, with_obstacles = load_policy(args.policy, deterministic=not args.stochastic)
+    SoccerViewer(
+        act=act, n_obstacles=args.obstacles, obs_with_obstacles=with_obstacles, seed=args.seed
+    ).run()
+
+
+if __name__ == "__main__":
+    main()
