@@ -113,7 +113,7 @@ class Variant:
 
 @dataclass(frozen=True)
 class BudgetOverride:
-    """A parsed `RLCORE_<PAPER>_BUDGET`: exactly one of `budget`, `scale`, `full` is set."""
+    """A parsed `RLCORE_<PAPER>_BUDGET`: at most one of `budget`, `scale`, `full` is set."""
 
     budget: int | None = None
     scale: float | None = None
