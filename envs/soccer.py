@@ -25,7 +25,8 @@ based on Policy Gradient") is silent, each a constructor kwarg (docs/soccer.md h
 - Reward `"shaped"` (default, `shaped_reward`) or `"paper"` (`paper_reward`, the paper's
   ratio with its singularities guarded).
 - Episodes: start, heading and target uniform over the play area (target at least
-  `min_goal_distance` from the start); `n_obstacles` static obstacles placed near the
+  `min_goal_distance` from the start); `n_obstacles` static obstacles (a count, or an
+  inclusive range `(lo, hi)` drawn per episode, for the paper's "1 or 2") placed near the
   start-target line (`obstacle_placement="line"`) or uniformly (`"uniform"`); success on
   reaching the target, failure on a collision or leaving the field (terminated), time-out
   after `max_episode_steps` = 300 steps (truncated, by the adapter).
@@ -217,7 +218,7 @@ class SoccerNavCore(BatchedCore):
     def __init__(
         self,
         num_envs: int = 1,
-        n_obstacles: int = 0,
+        n_obstacles: int | tuple[int, int] = 0,
         obs_with_obstacles: bool | None = None,
         reward: str = "shaped",
         shaped_weights: dict[str, float] | None = None,
@@ -234,8 +235,16 @@ class SoccerNavCore(BatchedCore):
         obstacle_radius: float = OBSTACLE_RADIUS,
     ) -> None:
         super().__init__(num_envs)
-        if not isinstance(n_obstacles, (int, np.integer)) or n_obstacles < 0:
-            raise ValueError(f"n_obstacles must be a non-negative integer, got {n_obstacles!r}")
+        counts = (n_obstacles, n_obstacles) if np.ndim(n_obstacles) == 0 else tuple(n_obstacles)
+        if (
+            len(counts) != 2
+            or not all(isinstance(c, (int, np.integer)) for c in counts)
+            or not 0 <= counts[0] <= counts[1]
+        ):
+            raise ValueError(
+                "n_obstacles must be a non-negative integer or a range (lo, hi) with "
+                f"0 <= lo <= hi, got {n_obstacles!r}"
+            )
         if reward not in ("shaped", "paper"):
             raise ValueError(f"reward must be 'shaped' or 'paper', got {reward!r}")
         if obstacle_placement not in ("line", "uniform"):
@@ -268,7 +277,7 @@ class SoccerNavCore(BatchedCore):
             weights[key] = float(value)
         if weights["proximity_margin"] <= 0:
             raise ValueError("shaped_weights['proximity_margin'] must be positive")
-        self.n_obstacles = int(n_obstacles)
+        self.min_obstacles, self.n_obstacles = int(counts[0]), int(counts[1])  # n: the most
         self.obs_with_obstacles = (
             self.n_obstacles > 0 if obs_with_obstacles is None else bool(obs_with_obstacles)
         )
@@ -362,12 +371,16 @@ class SoccerNavCore(BatchedCore):
         else:
             obst = self._place_obstacles(pos, goal, rng)
         k = obst.shape[1]
+        active = np.ones((m, k), dtype=bool)
+        if options.get("obstacles") is None and self.min_obstacles < self.n_obstacles:
+            count = rng.integers(self.min_obstacles, self.n_obstacles + 1, m)
+            active = np.arange(k) < count[:, None]
         self._ensure_capacity(k)
         self.pos[mask], self.heading[mask], self.goal[mask] = pos, heading, goal
         self.obstacles_xy[mask] = 0.0
         self.obstacle_active[mask] = False
         self.obstacles_xy[mask, :k] = obst
-        self.obstacle_active[mask, :k] = True
+        self.obstacle_active[mask, :k] = active
         self.steps[mask] = 0
         self.path_length[mask] = 0.0
         self.straight_line[mask] = np.hypot(*(goal - pos).T)
@@ -395,7 +408,8 @@ class SoccerNavCore(BatchedCore):
     def _place_obstacles(
         self, pos: np.ndarray, goal: np.ndarray, rng: np.random.Generator
     ) -> np.ndarray:
-        """`n_obstacles` per env, at least `obstacle_clearance` from the start and the target
+        """`n_obstacles` per env (the range's top; `reset_envs` drops the extras), at least
+        `obstacle_clearance` from the start and the target
         and not overlapping each other; "line": uniform over the middle 60% of the
         start-target segment plus a perpendicular offset in +-`obstacle_offset` (falling
         back to uniform where that finds no room), "uniform": over the play area."""

@@ -446,3 +446,14 @@ def test_viewer_loads_an_rlcore_checkpoint(tmp_path):
     viewer = headless_viewer(act=act, obs_with_obstacles=with_obstacles)
     viewer.tick()
     assert len(viewer.trail) in (1, 2)  # moved one step, or restarted after a contact
+
+
+def test_obstacle_count_range_is_drawn_per_episode():
+    """n_obstacles=(1, 2): every episode has 1 or 2 obstacles, and both counts occur."""
+    core = SoccerNavCore(200, n_obstacles=(1, 2))
+    assert core.single_observation_space.shape == (4,)
+    core.reset_envs(np.ones(200, dtype=bool), np.random.default_rng(0), None)
+    counts = core.obstacle_active.sum(axis=1)
+    assert set(counts.tolist()) == {1, 2}
+    with pytest.raises(ValueError, match="n_obstacles"):
+        SoccerNavCore(1, n_obstacles=(3, 1))
