@@ -32,7 +32,7 @@ import numpy as np
 
 import envs  # noqa: F401  (registers the rlcore/RoboNav ids)
 from envs.robonav.planner import MoveBasePlanner, PlannerConfig
-from envs.robonav.trials import TRIALS_PATH, load_trials, regenerate
+from envs.robonav.trials import STAGE4_LISTS, TRIAL_SETS, TRIALS_PATH, load_trials, regenerate
 
 PROTOCOLS = ("rl", "move_base")
 DEFAULT_MAX_STEPS = 1500  # 300 s per trial of 5 goals
@@ -78,28 +78,32 @@ def run_trial(
 ) -> dict[str, Any]:
     """One trial in `env` (built with `goals_per_episode = len(trial["goals"])`).
 
-    Returns success, goals_reached, collision (any collision step), path_length (m),
-    clearance (mean minimum LiDAR range, m), geometric_clearance and min_clearance (exact
-    distance to the nearest surface: mean and minimum over the trial), steps, and the
-    trajectory (T, 2) when `record`.
+    Returns success (the env's `is_success` at the end: under `collision_mode="continue"`
+    every leg reached without a collision), goals_reached, clean_goals (reached on a
+    collision-free leg), collision (any collision step), collisions (how many steps),
+    path_length (m), clearance (mean minimum LiDAR range, m), geometric_clearance and
+    min_clearance (exact distance to the nearest surface: mean and minimum over the
+    trial), steps, and the trajectory (T, 2) when `record`.
     """
     core = env.unwrapped.core
     obs, _ = env.reset(seed=0, options={"start": trial["start"], "goals": trial["goals"]})
     traj = [core.pose(0)[:2].copy()]
-    steps, done, info, collided = 0, False, {}, False
+    steps, done, info = 0, False, {}
     while not done:
         obs, _, terminated, truncated, info = env.step(policy(obs))
         steps += 1
-        collided |= bool(info["collision"])
         done = terminated or truncated
         if record:
             traj.append(core.pose(0)[:2].copy())
     result = {
         "success": bool(info["is_success"]),
         "goals_reached": int(info["n_goals"]),
-        "collision": collided,
+        "clean_goals": int(info["clean_goals"]),
+        "collision": int(info["collisions"]) > 0,
+        "collisions": int(info["collisions"]),
         "path_length": float(info["path_length"]),
         "clearance": float(info["clearance"]),
+        "geometric_clearance": float(info["geometric_clearance"]),
         "min_clearance": float(info["min_clearance"]),
         "steps": steps,
     }
@@ -117,20 +121,25 @@ def run_trials(
     env_kwargs: dict[str, Any] | None = None,
     record: bool = False,
     planner_config: PlannerConfig | None = None,
+    trial_set: str = "paper",
+    stage4_goals: str = "dqn",
 ) -> list[dict[str, Any]]:
-    """Run `policy` over `trials` (default: the paper's trials of `stage`) under `protocol`.
+    """Run `policy` over `trials` (default: `load_trials(stage, trial_set, stage4_goals)`).
 
+    `protocol="rl"` builds the env with `collision_mode="terminate"` (a collision ends and
+    fails the trial), `"move_base"` with `"continue"` (see the module docstring).
     `env_kwargs` go to `gym.make` (e.g. `action_type` of an agent; the planner defaults to
     `"twist"`). One result dict per trial (see `run_trial`).
     """
     if protocol not in PROTOCOLS:
         raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
-    if protocol != "rl":
-        raise NotImplementedError("the move_base protocol needs collision_mode='continue'")
     kwargs = dict(env_kwargs or {})
+    mode = "terminate" if protocol == "rl" else "continue"
+    if kwargs.setdefault("collision_mode", mode) != mode:
+        raise ValueError(f"protocol {protocol!r} needs collision_mode={mode!r} in env_kwargs")
     if isinstance(policy, str | MoveBasePlanner):
         kwargs.setdefault("action_type", "twist")
-    trials = load_trials(stage) if trials is None else trials
+    trials = load_trials(stage, trial_set, stage4_goals) if trials is None else trials
     results = []
     for trial in trials:
         env = gym.make(
@@ -144,8 +153,8 @@ def run_trials(
 def summarize(results: Sequence[dict[str, Any]]) -> dict[str, float]:
     """Success rate (%), mean path length and mean clearance over trials, as RoboNav reports.
 
-    Also the mean path length of the successful trials, the mean of the per-trial minimum
-    geometric clearance and the mean number of goals reached.
+    Also the mean path length of the successful trials, the mean geometric clearance and
+    per-trial minimum of it, and the mean numbers of goals reached and of clean legs.
     """
     if not results:
         raise ValueError("summarize: no trial results")
@@ -155,8 +164,10 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, float]:
         "path_length": float(np.mean([r["path_length"] for r in results])),
         "path_length_success": float(np.mean(won)) if won else float("nan"),
         "clearance": float(np.mean([r["clearance"] for r in results])),
+        "geometric_clearance": float(np.mean([r["geometric_clearance"] for r in results])),
         "min_clearance": float(np.mean([r["min_clearance"] for r in results])),
         "goals_reached": float(np.mean([r["goals_reached"] for r in results])),
+        "clean_goals": float(np.mean([r["clean_goals"] for r in results])),
     }
 
 
@@ -190,22 +201,27 @@ def save_stage_frames(out_dir: str = "docs/img", steps: int = 120) -> list[str]:
     return paths
 
 
-def _table(stages: Sequence[int], n_trials: int | None, protocol: str, as_json: bool) -> None:
+def _table(args: argparse.Namespace) -> None:
     print(
         "| stage | success % | path length (m) | path length, successes (m) | clearance (m) "
-        "| min clearance (m) | goals reached |"
+        "| geometric clearance (m) | min clearance (m) | goals reached | clean legs |"
     )
-    print("| --- | --- | --- | --- | --- | --- | --- |")
-    for stage in stages:
-        results = run_trials(stage, "planner", load_trials(stage)[:n_trials], protocol=protocol)
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for stage in args.stage:
+        trials = load_trials(stage, args.trial_set, args.stage4_goals)[: args.trials]
+        env_kwargs = {}
+        if stage == 3 and args.rotation_rate is not None:
+            env_kwargs["rotation_rate"] = args.rotation_rate
+        results = run_trials(stage, "planner", trials, args.protocol, env_kwargs=env_kwargs)
         s = summarize(results)
         print(
             f"| {stage} | {s['success_rate']:.0f} | {s['path_length']:.2f} "
             f"| {s['path_length_success']:.2f} | {s['clearance']:.2f} "
-            f"| {s['min_clearance']:.2f} | {s['goals_reached']:.1f}/5 |",
+            f"| {s['geometric_clearance']:.2f} | {s['min_clearance']:.2f} "
+            f"| {s['goals_reached']:.1f}/5 | {s['clean_goals']:.1f}/5 |",
             flush=True,
         )
-        if as_json:
+        if args.json:
             print(json.dumps(results))
 
 
@@ -215,7 +231,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     ev = sub.add_parser("evaluate", help="the move_base-like planner over the trials")
     ev.add_argument("--stage", type=int, nargs="+", default=[1, 2, 3, 4])
     ev.add_argument("--trials", type=int, default=None, help="only the first N trials")
-    ev.add_argument("--protocol", choices=PROTOCOLS, default="rl")
+    ev.add_argument("--protocol", choices=PROTOCOLS, default="move_base")
+    ev.add_argument("--trial-set", choices=TRIAL_SETS, default="paper")
+    ev.add_argument("--stage4-goals", choices=STAGE4_LISTS, default="dqn")
+    ev.add_argument("--rotation-rate", type=float, default=None, help="stage 3 (rad/s)")
     ev.add_argument("--json", action="store_true", help="print per-trial results as JSON")
     fr = sub.add_parser("frames", help="write the docs frames of the planner in each stage")
     fr.add_argument("--out", default="docs/img")
@@ -223,7 +242,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     tr.add_argument("--out", type=Path, default=TRIALS_PATH)
     args = parser.parse_args(argv)
     if args.command == "evaluate":
-        _table(args.stage, args.trials, args.protocol, args.json)
+        _table(args)
     elif args.command == "frames":
         print("\n".join(save_stage_frames(args.out)))
     else:

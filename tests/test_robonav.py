@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import envs  # noqa: F401  (registers the ids)
-from envs.robonav.constants import DT, LINEAR_VEL, STAGE4_GOALS
+from envs.robonav.constants import CONTACT_RADIUS, DT, LINEAR_VEL, STAGE4_GOALS, wrap_angle
 from envs.robonav.core import RoboNavCore
 from envs.robonav.geometry import (
     STAGE2_RADIUS,
@@ -29,10 +29,52 @@ IDS = [f"rlcore/RoboNav-Stage{s}-v0" for s in (1, 2, 3, 4)]
 HALF = 1.85  # free half-width of the stage 1-3 arena
 
 
-def ranges_at(stage: int, x: float, y: float, yaw: float) -> np.ndarray:
-    env = gym.make(IDS[stage - 1])
+# Exact-geometry tests read noise-free scans of the 15-degree layout (beam 6 at +90 deg).
+EXACT = {"lidar_noise": 0.0, "lidar_layout": "uniform"}
+
+
+def ranges_at(stage: int, x: float, y: float, yaw: float, **kwargs) -> np.ndarray:
+    env = gym.make(IDS[stage - 1], **{**EXACT, **kwargs})
     obs, _ = env.reset(seed=0, options={"start": (x, y, yaw), "goal": (1.0, 1.0)})
     return obs[:24]
+
+
+def box_distance(x: float, y: float, angle: np.ndarray) -> np.ndarray:
+    """Distance from (x, y) along `angle` to the stage 1 walls at +-HALF."""
+    c, s = np.cos(angle), np.sin(angle)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx = np.where(c > 0, (HALF - x) / c, (-HALF - x) / c)
+        ty = np.where(s > 0, (HALF - y) / s, (-HALF - y) / s)
+    tx = np.where(np.abs(c) < 1e-12, np.inf, tx)
+    ty = np.where(np.abs(s) < 1e-12, np.inf, ty)
+    return np.minimum(np.minimum(tx, ty), 3.5)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-1.6, 1.6), st.floats(-1.6, 1.6), st.floats(-np.pi, np.pi))
+def test_gazebo_lidar_layout_spans_0_to_6_28319_inclusive(x: float, y: float, yaw: float) -> None:
+    # Catches the 15-degree fan (or an exclusive end point) under the default layout.
+    angles = np.linspace(0.0, 6.28319, 24)
+    np.testing.assert_allclose(np.diff(angles), 2 * np.pi / 23, atol=1e-6)
+    r = ranges_at(1, x, y, yaw, lidar_layout="gazebo")
+    np.testing.assert_allclose(r, box_distance(x, y, yaw + angles), atol=2e-4)
+    assert r[23] == pytest.approx(r[0], abs=2e-4), "beam 23 repeats the forward beam"
+    core = gym.make(IDS[0]).unwrapped.core
+    np.testing.assert_array_equal(core.beam_angles, angles)
+
+
+def test_default_lidar_noise_is_gazebo_sigma() -> None:
+    # Catches a noise-free default, or noise of the wrong size (the LDS model's sigma 0.01).
+    core = RoboNavCore(num_envs=256, stage=1)
+    core.reset_envs(np.ones(256, bool), np.random.default_rng(0), {"start": (0.0, 0.0, 0.3)})
+    core.step(np.full(256, 2), np.random.default_rng(1))
+    err = (core.ranges - core.true_ranges).astype(np.float64)
+    assert err.std() == pytest.approx(0.01, rel=0.05)
+    assert abs(err.mean()) < 1e-3
+    quiet = RoboNavCore(num_envs=4, stage=1, lidar_noise=0.0)
+    quiet.reset_envs(np.ones(4, bool), np.random.default_rng(0), {"start": (0.0, 0.0, 0.3)})
+    quiet.step(np.full(4, 2), np.random.default_rng(1))
+    np.testing.assert_array_equal(quiet.ranges, quiet.true_ranges)
 
 
 @settings(max_examples=40, deadline=None)
@@ -127,7 +169,7 @@ def test_driving_straight_reaches_pinned_goal() -> None:
 
 
 def test_driving_into_a_wall_collides() -> None:
-    env = gym.make(IDS[0])
+    env = gym.make(IDS[0], lidar_noise=0.0)
     env.reset(seed=0, options={"start": (1.0, 0.0, 0.0), "goal": (-1.0, -1.0)})
     for _ in range(100):
         _, reward, terminated, _, info = env.step(2)
@@ -144,9 +186,16 @@ def test_driving_into_a_wall_collides() -> None:
     st.integers(1, 4),
     st.integers(0, 2**31 - 1),
     st.sampled_from(["discrete", "continuous", "twist"]),
+    st.sampled_from(["terminate", "continue"]),
 )
-def test_robot_never_ends_inside_a_wall(stage: int, seed: int, action_type: str) -> None:
-    core = RoboNavCore(num_envs=16, stage=stage, action_type=action_type, lidar_noise=0.01)
+def test_robot_never_enters_a_wall_and_collides_by_the_lidar(
+    stage: int, seed: int, action_type: str, collision_mode: str
+) -> None:
+    # Catches the body passing into a wall (or a static cylinder), a collision flag that is
+    # not the ROBOTIS beam rule, and episodes ended by anything but a collision.
+    core = RoboNavCore(
+        num_envs=16, stage=stage, action_type=action_type, collision_mode=collision_mode
+    )
     rng = np.random.default_rng(seed)
     core.reset_envs(np.ones(16, dtype=bool), rng, None)
     walls = BoxCaster(core.map.bounds, core.map.boxes[4:])
@@ -155,16 +204,86 @@ def test_robot_never_ends_inside_a_wall(stage: int, seed: int, action_type: str)
     for _ in range(150):
         actions = np.array([space.sample() for _ in range(16)])
         _, terminated, info = core.step(actions, rng)
-        clear = np.minimum(
-            walls.nearest(core.x, core.y),
-            nearest_circle(core.x, core.y, core.ox, core.oy, core._radius),
-        )
-        assert (clear > 0).all(), f"robot centre {clear.min():.3f} m inside a surface"
-        # Not collided means at least 0.13 m from every surface, corners between beams too.
-        free = ~info["collision"]
-        assert (clear[free] >= 0.13 - 1e-9).all(), f"{clear[free].min():.4f} m without collision"
-        assert (terminated == info["collision"]).all(), "only collisions end these episodes"
+        wall_clear = walls.nearest(core.x, core.y)
+        assert (wall_clear >= CONTACT_RADIUS - 1e-9).all(), f"body {wall_clear.min():.3f} m in"
+        circle_clear = nearest_circle(core.x, core.y, core.ox, core.oy, core._radius)
+        # A moving cylinder shoves the robot out; only one pinned against a wall (the loops
+        # pass within 0.15 m of some walls) can be overlapped, never entered to its centre.
+        pinned = wall_clear < CONTACT_RADIUS + 2 * STAGE2_RADIUS
+        assert ((circle_clear > 0) | pinned).all(), "robot centre inside a cylinder"
+        assert (circle_clear > -STAGE2_RADIUS).all()
+        if stage == 2:  # static cylinders: the body never enters them either
+            assert (circle_clear >= CONTACT_RADIUS - 1e-9).all()
+        np.testing.assert_array_equal(info["collision"], core.ranges.min(axis=1) < 0.13)
+        if collision_mode == "terminate":
+            assert (terminated == info["collision"]).all(), "only collisions end these episodes"
+        else:
+            assert not terminated.any(), "continue mode: collisions never end an episode"
         core.reset_envs(terminated, rng, None)
+
+
+def test_clearance_rule_is_kept_as_an_option() -> None:
+    # Perpendicular 0.129 m from the wall, the wall normal midway between beams 0 and 1:
+    # both read 0.129 / cos(pi / 23) > 0.13, so the beams see no collision but the exact
+    # distance does. Catches the exact-clearance test counting under the ROBOTIS rule.
+    half_gap = np.pi / 23
+    start = (HALF - 0.129, 0.0, -half_gap)
+    for rule, expected in (("lidar", False), ("clearance", True)):
+        env = gym.make(IDS[0], action_type="twist", lidar_noise=0.0, collision_rule=rule)
+        obs, _ = env.reset(seed=0, options={"start": start, "goal": (-1.0, 0.0)})
+        assert obs[:24].min() > 0.13
+        _, _, terminated, _, info = env.step(np.zeros(2, dtype=np.float32))
+        assert bool(info["collision"]) is expected and bool(terminated) is expected, rule
+
+
+def test_continue_mode_pushes_the_robot_out_of_a_sweeping_cylinder() -> None:
+    # A robot standing in the stage 3 annulus is swept by the rotating cross: it must be
+    # shoved, never overlapped, and the episode must go on. Catches a missing push-out.
+    env = gym.make(IDS[2], action_type="twist", collision_mode="continue", max_steps=100)
+    env.reset(seed=0, options={"start": (0.0, 0.85, 0.0), "goal": (1.2, -1.2)})
+    core = env.unwrapped.core
+    hits = 0
+    for _ in range(100):
+        _, _, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        clear = nearest_circle(core.x, core.y, core.ox, core.oy, core._radius)
+        assert clear[0] >= CONTACT_RADIUS - 1e-9
+        hits += bool(info["collision"])
+        assert not terminated
+    assert hits > 0 and truncated and info["collisions"] == hits
+
+
+def test_move_base_protocol_fails_a_leg_with_a_collision_and_drives_on() -> None:
+    # Leg 1 bumps the wall on the way, leg 2 is clean: continue mode reaches both goals
+    # but fails the trial; terminate mode ends it at the bump. Catches a leg failure that
+    # does not stick, a clean leg counted as failed, or a collision that ends the trial.
+    forward = [np.array([0.1, 0.0], np.float32)] * 10
+    back = [np.array([-0.2, 0.0], np.float32)] * 60
+    options = {"start": (1.6, 0.0, 0.0), "goals": [(1.0, 0.0), (0.0, 0.0)]}
+    for mode in ("continue", "terminate"):
+        env = gym.make(
+            IDS[0], action_type="twist", goals_per_episode=2, lidar_noise=0.0, collision_mode=mode
+        )
+        env.reset(seed=0, options=options)
+        for action in forward + back:
+            _, _, terminated, _, info = env.step(action)
+            if terminated:
+                break
+        assert terminated
+        assert not info["is_success"]
+        if mode == "continue":
+            assert info["n_goals"] == 2 and info["clean_goals"] == 1 and info["collisions"] > 1
+            assert env.unwrapped.core.pose(0)[0] < 0.2
+        else:
+            assert info["n_goals"] == 0 and info["collision"] and info["collisions"] == 1
+    # The same trial without the bump succeeds under both protocols.
+    for mode in ("continue", "terminate"):
+        env = gym.make(IDS[0], action_type="twist", goals_per_episode=2, collision_mode=mode)
+        env.reset(seed=0, options=options)
+        for action in back:
+            _, _, terminated, _, info = env.step(action)
+            if terminated:
+                break
+        assert info["is_success"] and info["clean_goals"] == 2, mode
 
 
 @pytest.mark.parametrize("steps", [0, 1, 17, 63])
@@ -181,8 +300,22 @@ def test_rotating_cross_follows_formula(steps: int) -> None:
     np.testing.assert_allclose(core.obstacles(0)[:, :2], expected, atol=1e-9)
 
 
+@pytest.mark.parametrize("rate", [0.2, 0.1])
+def test_rotation_rate_is_a_stage_3_option(rate: float) -> None:
+    # Catches the rate being ignored (the cross would sit at 0.5 rad/s).
+    env = gym.make(IDS[2], rotation_rate=rate)
+    env.reset(seed=0, options={"start": (-1.5, -1.5, 0.0), "goal": (1.2, -1.5)})
+    for _ in range(20):
+        env.step(2)
+    a = np.pi / 4 + rate * 20 * DT
+    expected = math.hypot(0.6, 0.6) * np.array([math.cos(a), math.sin(a)])
+    np.testing.assert_allclose(env.unwrapped.core.obstacles(0)[0, :2], expected, atol=1e-9)
+    with pytest.raises(ValueError, match="rotation_rate"):
+        gym.make(IDS[1], rotation_rate=rate)
+
+
 def test_rotating_cross_is_seen_by_the_lidar() -> None:
-    core = RoboNavCore(1, stage=3)
+    core = RoboNavCore(1, stage=3, lidar_noise=0.0)
     rng = np.random.default_rng(0)
     # After 0.5*pi/4/0.5 s the cylinder from (0.6, 0.6) sits on the +y axis at 0.849 m.
     steps = round((np.pi / 4) / 0.5 / DT)
@@ -298,7 +431,7 @@ def test_render_rgb_array() -> None:
 
 
 def test_frame_stack_layout() -> None:
-    env = gym.make(IDS[0], frame_stack=3)
+    env = gym.make(IDS[0], frame_stack=3, lidar_noise=0.0)
     obs, _ = env.reset(seed=0, options={"start": (0.0, 0.0, 0.0), "goal": (1.0, 1.0)})
     assert obs.shape == (3 * 24 + 2,)
     np.testing.assert_array_equal(obs[:24], obs[48:72])
@@ -437,3 +570,144 @@ def test_random_obstacle_motion_stays_in_free_space() -> None:
         core.reset_envs(np.zeros(8, dtype=bool), rng, None)
     assert np.linalg.norm(core.obstacles(0)[:, :2] - start, axis=1).min() > 0.0
     check_env(gym.make(IDS[3], obstacle_motion="random").unwrapped, skip_render_check=True)
+
+
+def test_goal_is_kept_across_collision_resets_and_restarts_on_a_seeded_reset() -> None:
+    # ROBOTIS keeps the goal and retries it from the spawn. Catches a fresh goal per reset,
+    # a first goal other than (0.6, 0), and a seeded reset that depends on the past.
+    env = gym.make(IDS[0], lidar_noise=0.0)
+    obs, _ = env.reset(seed=0)
+    core = env.unwrapped.core
+    assert tuple(core.goal_of(0)) == (0.6, 0.0)
+    terminated, info = False, {}
+    while not terminated:  # straight ahead: through (0.6, 0), then into the +x wall
+        obs, _, terminated, _, info = env.step(2)
+    assert info["collision"] and info["n_goals"] == 1
+    second = core.goal_of(0)
+    assert tuple(second) != (0.6, 0.0)
+    obs, _ = env.reset()
+    np.testing.assert_array_equal(core.goal_of(0), second)
+    np.testing.assert_array_equal(core.pose(0), [0.0, 0.0, 0.0])
+    assert obs[25] == pytest.approx(np.hypot(*second), abs=1e-6), "distance to the kept goal"
+    again, _ = env.reset(seed=0)
+    assert tuple(core.goal_of(0)) == (0.6, 0.0)
+    first, _ = gym.make(IDS[0], lidar_noise=0.0).reset(seed=0)
+    np.testing.assert_array_equal(again, first)
+    # `goal_on_reset="new"` draws a goal at every reset (this project's first behaviour).
+    fresh = gym.make(IDS[0], goal_on_reset="new")
+    goals = set()
+    for seed in range(5):
+        fresh.reset(seed=seed)
+        goals.add(tuple(fresh.unwrapped.core.goal_of(0)))
+    assert len(goals) > 1 and (0.6, 0.0) not in goals
+
+
+def test_stage_4_first_goal_is_list_entry_0() -> None:
+    # (0.6, 0) is entry 0 of the stage 4 list: the next goal must differ from it.
+    core = RoboNavCore(num_envs=64, stage=4)
+    core.reset_envs(np.ones(64, bool), np.random.default_rng(0), None)
+    np.testing.assert_array_equal(core.goal, np.tile([0.6, 0.0], (64, 1)))
+    assert (core.goal_index == 0).all()
+
+
+@pytest.mark.parametrize("stage", [2, 4])
+def test_min_range_feature_is_the_beam_index_or_its_angle(stage: int) -> None:
+    # Catches radians fed where ROBOTIS feeds `np.argmin(scan_range)`, and vice versa.
+    for feature in ("index", "angle"):
+        env = gym.make(IDS[stage - 1], min_range_feature=feature)
+        obs, _ = env.reset(seed=0, options={"start": (0.3, -0.3, 1.0), "goal": (1.0, 1.0)})
+        for _ in range(3):
+            obs, *_ = env.step(2)
+        i = int(np.argmin(obs[:24]))
+        assert obs[26] == obs[:24].min()
+        core = env.unwrapped.core
+        expected = i if feature == "index" else wrap_angle(core.beam_angles[i])
+        assert obs[27] == pytest.approx(expected, abs=1e-6), feature
+        assert env.observation_space.contains(obs)
+    assert env.observation_space.high[27] == pytest.approx(np.pi)
+    assert gym.make(IDS[stage - 1]).observation_space.high[27] == 23
+
+
+def test_wheel_acceleration_ramps_the_wheels_as_gazebo_diff_drive() -> None:
+    # From rest, v = 0.15 at 1 m/s^2 over 30 Hz updates: rim speeds 1/30, 2/30, 3/30, 4/30,
+    # then the last 0.0167 step (not < 0.01, so no snap) to 0.15: the first 0.2 s cover
+    # (1 + 2 + 3 + 4 + 4.5 + 4.5) / 30 / 30 m. Catches an instant start, a ramp in the wrong
+    # units (rad/s^2 of the wheel joint) or at the wrong rate.
+    env = gym.make(IDS[0], wheel_acceleration=1.0, lidar_noise=0.0)
+    env.reset(seed=0, options={"start": (-1.0, 0.0, 0.0), "goal": (1.5, 1.5)})
+    core = env.unwrapped.core
+    env.step(2)
+    assert core.pose(0)[0] + 1.0 == pytest.approx(19.0 / 900.0, abs=1e-12)
+    env.step(2)
+    assert core.pose(0)[0] + 1.0 == pytest.approx(19.0 / 900.0 + 0.03, abs=1e-12)
+    # A turn from w = 0 to 1.5 rad/s: the wheels need 0.12 m/s each, 4 updates at 1/30.
+    yaw0 = core.pose(0)[2]
+    env.step(0)
+    turned = core.pose(0)[2] - yaw0
+    instant = 1.5 * DT
+    assert 0.5 * instant < turned < instant - 0.05
+    # Without the option the command takes effect at once.
+    env = gym.make(IDS[0], lidar_noise=0.0)
+    env.reset(seed=0, options={"start": (-1.0, 0.0, 0.0), "goal": (1.5, 1.5)})
+    env.step(0)
+    assert env.unwrapped.core.pose(0)[2] == pytest.approx(instant)
+
+
+def test_clearance_is_robonav_mean_minimum_lidar_range() -> None:
+    # RoboNav's metrics.py: the mean over the trial's steps of the minimum LiDAR range.
+    # Catches the geometric distance reported as `clearance`.
+    env = gym.make(IDS[1])
+    env.reset(seed=3, options={"start": (0.0, -1.0, 0.0), "goal": (1.2, 1.2)})
+    mins, geometric = [], []
+    core = env.unwrapped.core
+    for _ in range(25):
+        obs, _, terminated, _, info = env.step(1)
+        mins.append(float(obs[:24].min()))
+        geometric.append(float(core.clearance[0]))
+        assert not terminated
+    assert info["clearance"] == pytest.approx(np.mean(mins), abs=1e-6)
+    assert info["geometric_clearance"] == pytest.approx(np.mean(geometric), abs=1e-9)
+    assert info["min_clearance"] == pytest.approx(min(geometric), abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "kwarg",
+    [
+        {"lidar_layout": "15deg"},
+        {"goal_on_reset": "fresh"},
+        {"min_range_feature": "radians"},
+        {"collision_rule": "exact"},
+        {"collision_mode": "stop"},
+        {"wheel_acceleration": -1.0},
+    ],
+)
+def test_bad_options_name_the_kwarg(kwarg: dict) -> None:
+    (name,) = kwarg
+    with pytest.raises(ValueError, match=name):
+        RoboNavCore(stage=2, **kwarg)
+
+
+def test_trials_runner_supports_both_protocols_and_any_policy() -> None:
+    # Catches a protocol that does not set the env's collision mode, and policies other
+    # than the planner not being run (a callable, an object with .act).
+    from experiments.robonav_trials import run_trials, summarize
+
+    trial = {"start": [1.2, 0.0, 0.0], "goals": [[1.6, 0.0]]}
+    straight = lambda obs: np.array([0.15, 0.0], np.float32)  # noqa: E731
+    rl = run_trials(1, straight, [trial], "rl", max_steps=40, env_kwargs={"action_type": "twist"})
+    assert rl[0]["goals_reached"] == 1 and rl[0]["success"] and not rl[0]["collision"]
+    far = {"start": [1.2, 0.0, 0.0], "goals": [[1.6, 0.0], [0.0, 0.0]]}
+    rl = run_trials(1, straight, [far], "rl", max_steps=40, env_kwargs={"action_type": "twist"})
+    assert rl[0]["collision"] and rl[0]["collisions"] == 1 and rl[0]["steps"] < 40
+
+    class Agent:
+        def act(self, obs, deterministic=True):
+            return np.array([0.15, 0.0], np.float32)
+
+    mb = run_trials(
+        1, Agent(), [far], "move_base", max_steps=40, env_kwargs={"action_type": "twist"}
+    )
+    assert mb[0]["collisions"] > 1 and mb[0]["steps"] == 40 and not mb[0]["success"]
+    assert summarize(mb)["success_rate"] == 0.0
+    with pytest.raises(ValueError, match="protocol"):
+        run_trials(1, straight, [trial], "gazebo")

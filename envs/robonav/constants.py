@@ -35,8 +35,25 @@ STAGE4_GOALS = np.array(
 )  # fmt: skip
 DEFAULT_MAX_STEPS = {"discrete": 1200, "continuous": 2000, "twist": 2000}  # RoboNav timeouts
 
-# Beam i points BEAM_ANGLES[i] rad counter-clockwise from the heading.
-BEAM_ANGLES = np.arange(N_BEAMS) * (2 * np.pi / N_BEAMS)  # i * 15 deg
+INIT_GOAL = (0.6, 0.0)  # respawnGoal.py `init_goal_x, init_goal_y`, every stage
+LIDAR_NOISE = 0.01  # Gaussian sigma (m) of the LDS-01 model (turtlebot3_burger.gazebo.xacro)
+# Beam i points BEAM_ANGLES[layout][i] rad counter-clockwise from the heading. Gazebo spreads
+# `samples` 24 over [min_angle, max_angle] = [0, 6.28319] inclusive: a step of 2 pi / 23 and
+# beam 23 repeating the forward beam (turtlebot3_burger.gazebo.xacro, 24 samples as the
+# ROBOTIS e-manual says). "uniform": 24 beams 15 deg apart (this project's first layout).
+BEAM_ANGLES = {
+    "gazebo": np.linspace(0.0, 6.28319, N_BEAMS),
+    "uniform": np.arange(N_BEAMS) * (2 * np.pi / N_BEAMS),
+}
+# gazebo_ros_diff_drive as the TB3 Burger xacro configures it: <updateRate>30,
+# <wheelSeparation>0.160, <wheelAcceleration>1 (m/s^2 of wheel rim speed; see the core).
+WHEEL_SEPARATION = 0.16
+WHEEL_ACCELERATION = 1.0
+DIFF_DRIVE_RATE = 30.0
+# The robot's body: the Burger footprint's half-width (costmap_common_params_burger.yaml,
+# footprint y = +-0.105; `robot_radius: 0.105` there, commented out). Closer than this to a
+# surface the body would touch it: the core stops the robot there instead of letting it in.
+CONTACT_RADIUS = 0.105
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:

@@ -1,8 +1,12 @@
 """The RoboNav batched core: TurtleBot3-like robot, 24-beam LiDAR, ROBOTIS stages 1-4.
 
-Dynamics, sensing, reward and goal rules follow the ROBOTIS ROS 1 DQN code as pinned in
-env_specs.md A and the RoboNav resolutions in PAPERS.md section 3. Everything is a numpy
-array with a leading `num_envs` axis; `envs.batched` turns it into a gymnasium Env/VectorEnv.
+Dynamics, sensing, reward and goal rules follow the ROBOTIS ROS 1 DQN code
+(`ROBOTIS-GIT/turtlebot3_machine_learning` d59e6bf, `environment_stage_*.py`,
+`respawnGoal.py`), RoboNav's fork of it (`AJ1897/RL-Projects` 9fdd210, `Project4-RoboNav/`)
+and the TB3 Gazebo model (`ROBOTIS-GIT/turtlebot3` noetic, `turtlebot3_burger.gazebo.xacro`);
+where this project deviates, a kwarg keeps the other choice (docs/robonav.md). Everything is
+a numpy array with a leading `num_envs` axis; `envs.batched` turns it into a gymnasium
+Env/VectorEnv.
 """
 
 from __future__ import annotations
@@ -19,11 +23,15 @@ from envs.robonav.constants import (
     BURGER_MAX_W,
     COLLISION_RANGE,
     COLLISION_REWARD,
+    CONTACT_RADIUS,
     DEFAULT_MAX_STEPS,
+    DIFF_DRIVE_RATE,
     DISCRETE_W,
     DT,
     GOAL_RADIUS,
     GOAL_REWARD,
+    INIT_GOAL,
+    LIDAR_NOISE,
     LINEAR_VEL,
     MAX_W_CONTINUOUS,
     N_BEAMS,
@@ -32,6 +40,7 @@ from envs.robonav.constants import (
     SPAWN,
     STAGE3_OMEGA,
     STAGE4_SPEED,
+    WHEEL_SEPARATION,
     wrap_angle,
 )
 from envs.robonav.geometry import (
@@ -42,14 +51,19 @@ from envs.robonav.geometry import (
     BoxCaster,
     StaticMap,
     arena_map,
+    cast_circles,
     cast_circles_opposed,
     nearest_circle,
 )
 from envs.robonav.goals import sample_goals
 
-_BEAM_ANGLES_WRAPPED = wrap_angle(BEAM_ANGLES)
-_HALF_COS = np.cos(BEAM_ANGLES[: N_BEAMS // 2]).astype(np.float32)
-_HALF_SIN = np.sin(BEAM_ANGLES[: N_BEAMS // 2]).astype(np.float32)
+OPTIONS = {
+    "lidar_layout": ("gazebo", "uniform"),
+    "goal_on_reset": ("keep", "new"),
+    "min_range_feature": ("index", "angle"),
+    "collision_rule": ("lidar", "clearance"),
+    "collision_mode": ("terminate", "continue"),
+}
 _DISCRETE_SINC = np.sinc(DISCRETE_W * (DT / 2) / np.pi)  # sinc(w DT / 2) per discrete action
 TRAIL_LEN = 2000
 MOTION_TABLE = 4096  # tabulated steps of the deterministic cylinder motions
@@ -60,9 +74,9 @@ class RoboNavCore(BatchedCore):
 
     Observation (float32): the LiDAR ranges (24 per stacked frame, oldest frame first),
     heading error to the goal (rad, [-pi, pi)), distance to the goal (m), and in stages 2-4
-    the minimum range and its beam angle (rad). Actions: "discrete" 5 angular rates at
+    the minimum range and its beam index (or angle). Actions: "discrete" 5 angular rates at
     v = 0.15; "continuous" w in [-2, 2] at v = 0.15; "twist" (v, w) within the Burger
-    limits, for the classical planner.
+    limits, for the classical planner. The kwargs are tabled in docs/robonav.md.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 5}
@@ -74,12 +88,35 @@ class RoboNavCore(BatchedCore):
         action_type: str = "discrete",
         max_steps: int | None = None,
         goals_per_episode: int | None = None,
-        lidar_noise: float = 0.0,
+        lidar_noise: float = LIDAR_NOISE,
         frame_stack: int = 1,
         obstacle_motion: str | None = None,
         obstacle_speed: float = STAGE4_SPEED,
+        lidar_layout: str = "gazebo",
+        goal_on_reset: str = "keep",
+        min_range_feature: str = "index",
+        collision_rule: str = "lidar",
+        collision_mode: str = "terminate",
+        wheel_acceleration: float | None = None,
+        rotation_rate: float | None = None,
     ) -> None:
         super().__init__(num_envs)
+        choices = {
+            "lidar_layout": lidar_layout,
+            "goal_on_reset": goal_on_reset,
+            "min_range_feature": min_range_feature,
+            "collision_rule": collision_rule,
+            "collision_mode": collision_mode,
+        }
+        for name, value in choices.items():
+            if value not in OPTIONS[name]:
+                raise ValueError(f"{name} must be one of {OPTIONS[name]}, got {value!r}")
+        if stage not in (1, 2, 3, 4):
+            raise ValueError(f"stage must be 1, 2, 3 or 4, got {stage!r}")
+        if rotation_rate is not None and stage != 3:
+            raise ValueError(f"rotation_rate is a stage 3 option, got it for stage {stage}")
+        if wheel_acceleration is not None and not wheel_acceleration > 0:
+            raise ValueError(f"wheel_acceleration must be > 0 or None, got {wheel_acceleration}")
         if action_type not in DEFAULT_MAX_STEPS:
             raise ValueError(
                 f"action_type must be 'discrete', 'continuous' or 'twist', got {action_type!r}"
@@ -100,7 +137,21 @@ class RoboNavCore(BatchedCore):
                 f"got {obstacle_motion!r}"
             )
         self.action_type = action_type
-        self.beam_angles = BEAM_ANGLES.copy()  # beam i points beam_angles[i] rad CCW of the heading
+        self.lidar_layout = lidar_layout
+        self.goal_on_reset = goal_on_reset
+        self.min_range_feature = min_range_feature
+        self.collision_rule = collision_rule
+        self.collision_mode = collision_mode
+        self.wheel_acceleration = wheel_acceleration
+        self.rotation_rate = STAGE3_OMEGA if rotation_rate is None else float(rotation_rate)
+        # Beam i points beam_angles[i] rad CCW of the heading.
+        self.beam_angles = BEAM_ANGLES[lidar_layout].copy()
+        self._beam_angles_wrapped = wrap_angle(self.beam_angles)
+        # "uniform": beam i + 12 is beam i reversed, so one line cast serves both (half the
+        # work). "gazebo" (step 2 pi / 23) has no opposed pairs: all 24 directions are cast.
+        fan = self.beam_angles[: N_BEAMS // 2] if lidar_layout == "uniform" else self.beam_angles
+        self._fan_cos = np.cos(fan).astype(np.float32)
+        self._fan_sin = np.sin(fan).astype(np.float32)
         self.goals_per_episode = goals_per_episode
         self.lidar_noise = float(lidar_noise)
         self.frame_stack = int(frame_stack)
@@ -126,8 +177,8 @@ class RoboNavCore(BatchedCore):
         low = [RANGE_MIN] * (N_BEAMS * self.frame_stack) + [-np.pi, 0.0]
         high = [RANGE_MAX] * (N_BEAMS * self.frame_stack) + [np.pi, 10.0]
         if n_extra == 4:
-            low += [RANGE_MIN, -np.pi]
-            high += [RANGE_MAX, np.pi]
+            low += [RANGE_MIN, 0.0 if min_range_feature == "index" else -np.pi]
+            high += [RANGE_MAX, N_BEAMS - 1.0 if min_range_feature == "index" else np.pi]
         self.single_observation_space = gym.spaces.Box(
             np.array(low, dtype=np.float32), np.array(high, dtype=np.float32), dtype=np.float32
         )
@@ -165,7 +216,12 @@ class RoboNavCore(BatchedCore):
             n
         )  # D_goal, floored at GOAL_RADIUS: 2 ** (D / D_goal) stays finite
         self.n_goals = np.zeros(n, dtype=np.int64)
+        self.clean_goals = np.zeros(n, dtype=np.int64)  # goals reached on collision-free legs
+        self.leg_collided = np.zeros(n, dtype=bool)
+        self.n_collisions = np.zeros(n, dtype=np.int64)  # collision steps this episode
+        self.wheel_speed = np.zeros((n, 2))  # (left, right) rim speeds (m/s) for the ramp
         self.path_length = np.zeros(n)
+        self.range_sum = np.zeros(n)  # sum over steps of the minimum LiDAR range
         self.clearance_sum = np.zeros(n)
         self.min_clearance = np.full(n, np.inf)
         self.episode_steps = np.zeros(n, dtype=np.int64)
@@ -182,12 +238,19 @@ class RoboNavCore(BatchedCore):
         self._flat = np.arange(n)
         self._spawn_scan: tuple[np.ndarray, float] | None = None
         self._queued = False  # some env may have pinned goals left in _goal_queue
+        self._rng_seen: np.random.Generator | None = None
+        self._restart_goals()
+
+    def _restart_goals(self) -> None:
+        """Every env's goal history starts over: the first goal is ROBOTIS' (0.6, 0)."""
+        self.goal[:] = INIT_GOAL
+        self.goal_index[:] = 0 if self.stage == 4 else -1  # (0.6, 0) is list entry 0
 
     # ------------------------------------------------------------------ obstacles
     def _motion_at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Deterministic cylinder positions (M, C) at scene times `t` (M,)."""
         if self.stage in (2, 3):
-            w = STAGE3_OMEGA if self.stage == 3 else 0.0
+            w = self.rotation_rate if self.stage == 3 else 0.0
             a = self._cross_a0[None, :] + w * t[:, None]
             return self._cross_r * np.cos(a), self._cross_r * np.sin(a)
         ox = np.empty((len(t), len(self._radius)))
@@ -229,22 +292,35 @@ class RoboNavCore(BatchedCore):
             self.o_heading[bounce] = rng.uniform(-np.pi, np.pi, int(bounce.sum()))
 
     # ------------------------------------------------------------------ sensing
-    def _sense(self, idx: np.ndarray | slice, rng: np.random.Generator) -> None:
-        """LiDAR ranges (noisy, clipped) and exact clearance for envs `idx`."""
+    def _clearance(self, idx: np.ndarray | slice) -> np.ndarray:
+        """Exact distance from the robot centres of envs `idx` to the nearest surface."""
         px, py = self.x[idx], self.y[idx]
-        # Directions of beams 0-11 by rotating the fixed fan (2 trig calls per env); beams
-        # 12-23 are their opposites and come from the same line casts.
-        cy, sy = np.cos(self.yaw[idx]).astype(np.float32), np.sin(self.yaw[idx]).astype(np.float32)
-        dx = cy[:, None] * _HALF_COS - sy[:, None] * _HALF_SIN
-        dy = sy[:, None] * _HALF_COS + cy[:, None] * _HALF_SIN
-        r = self._walls.cast_opposed(px, py, dx, dy)
         clear = self._walls.nearest(px, py)
         if len(self._radius):
+            near = nearest_circle(px, py, self.ox[idx], self.oy[idx], self._radius)
+            clear = np.minimum(clear, near)
+        return clear
+
+    def _sense(
+        self, idx: np.ndarray | slice, rng: np.random.Generator, clear: np.ndarray | None = None
+    ) -> None:
+        """LiDAR ranges (noisy, clipped) and exact clearance (unless given) for envs `idx`."""
+        px, py = self.x[idx], self.y[idx]
+        # Beam directions by rotating the fixed fan (2 trig calls per env).
+        cy, sy = np.cos(self.yaw[idx]).astype(np.float32), np.sin(self.yaw[idx]).astype(np.float32)
+        dx = cy[:, None] * self._fan_cos - sy[:, None] * self._fan_sin
+        dy = sy[:, None] * self._fan_cos + cy[:, None] * self._fan_sin
+        opposed = self.lidar_layout == "uniform"
+        r = (
+            self._walls.cast_opposed(px, py, dx, dy)
+            if opposed
+            else self._walls.cast(px, py, dx, dy)
+        )
+        if len(self._radius):
             ox, oy = self.ox[idx], self.oy[idx]
-            circles = cast_circles_opposed(px, py, dx, dy, ox, oy, self._radius32)
-            np.minimum(r, circles, out=r)
-            clear = np.minimum(clear, nearest_circle(px, py, ox, oy, self._radius))
-        self._store_scan(idx, r, clear, rng)
+            cast = cast_circles_opposed if opposed else cast_circles
+            np.minimum(r, cast(px, py, dx, dy, ox, oy, self._radius32), out=r)
+        self._store_scan(idx, r, self._clearance(idx) if clear is None else clear, rng)
 
     def _store_scan(
         self, idx: np.ndarray | slice, r: np.ndarray, clear: np.ndarray, rng: np.random.Generator
@@ -270,16 +346,21 @@ class RoboNavCore(BatchedCore):
     def reset_envs(
         self, mask: np.ndarray, rng: np.random.Generator, options: dict[str, Any] | None
     ) -> None:
-        """Robot at the stage spawn (or `options["start"]`), scene at t = 0, a new goal.
+        """Robot at the stage spawn (or `options["start"]`) at rest, scene at t = 0, a goal.
 
         The goal is `options["goal"]`, else the first of `options["goals"]` (the rest are
-        served in order as goals are reached), else drawn by the ROBOTIS rules with the
-        spawn as the "last goal". (ROBOTIS starts at goal (0.6, 0) and keeps the goal across
-        collisions; a seeded reset here must not depend on history, so it draws afresh.)
+        served in order as goals are reached), else, with `goal_on_reset="keep"`, the env's
+        current goal, as ROBOTIS retries it after a collision or time-out (its first goal is
+        (0.6, 0)); with `"new"`, one drawn by the goal rules with the spawn as the last goal.
+        A reset with a newly seeded generator (`reset(seed=...)`, a restored RNG) starts
+        every env's goal history over, so a seeded reset does not depend on the past.
         """
         idx = np.nonzero(mask)[0]
         if len(idx) == 0:
             return
+        if rng is not self._rng_seen:
+            self._rng_seen = rng
+            self._restart_goals()
         options = options or {}
         start = options.get("start", SPAWN[self.stage])
         self.x[idx], self.y[idx], self.yaw[idx] = (float(v) for v in start)
@@ -302,7 +383,7 @@ class RoboNavCore(BatchedCore):
         if goals:
             self.goal[idx] = goals[0]
             self.goal_index[idx] = -1
-        else:
+        elif self.goal_on_reset == "new":
             last = np.empty((len(idx), 2))
             last[:] = (self.x[idx[0]], self.y[idx[0]])  # every env of idx is at `start`
             self.goal[idx], self.goal_index[idx] = sample_goals(
@@ -311,7 +392,12 @@ class RoboNavCore(BatchedCore):
         self._update_goal_polar(idx)
         self.goal_distance[idx] = np.maximum(self.distance[idx], GOAL_RADIUS)
         self.n_goals[idx] = 0
+        self.clean_goals[idx] = 0
+        self.leg_collided[idx] = False
+        self.n_collisions[idx] = 0
+        self.wheel_speed[idx] = 0.0
         self.path_length[idx] = 0.0
+        self.range_sum[idx] = 0.0
         self.clearance_sum[idx] = 0.0
         self.min_clearance[idx] = np.inf
         self.episode_steps[idx] = 0
@@ -342,9 +428,13 @@ class RoboNavCore(BatchedCore):
             self.distance[:, None],
         ]
         if self.stage > 1:
+            # ROBOTIS: `obstacle_angle = np.argmin(scan_range)`, a beam index 0..23.
             i_min = self.ranges.argmin(axis=1)
             parts.append(self.ranges.min(axis=1)[:, None])
-            parts.append(_BEAM_ANGLES_WRAPPED[i_min][:, None])
+            feature = (
+                i_min if self.min_range_feature == "index" else self._beam_angles_wrapped[i_min]
+            )
+            parts.append(feature[:, None])
         return np.concatenate(parts, axis=1, dtype=np.float32)
 
     def step(
@@ -360,18 +450,11 @@ class RoboNavCore(BatchedCore):
             v = actions[:, 0].astype(np.float64)
             w = actions[:, 1].astype(np.float64)
 
-        # Exact unicycle integration over DT: the arc of radius v/w has the chord
-        # v DT sinc(w DT / 2) in the direction yaw + w DT / 2 (a straight line when w = 0).
-        half = w * (DT / 2)
-        if self.action_type == "discrete":
-            chord = (LINEAR_VEL * DT) * _DISCRETE_SINC[actions]
+        x0, y0, path0 = self.x, self.y, self.path_length.copy()
+        if self.wheel_acceleration is None:
+            self._drive(v, w, DT, actions if self.action_type == "discrete" else None)
         else:
-            chord = v * DT * np.sinc(half / np.pi)
-        mid = self.yaw + half
-        self.x = self.x + chord * np.cos(mid)
-        self.y = self.y + chord * np.sin(mid)
-        self.yaw = wrap_angle(mid + half)
-        self.path_length += np.abs(v) * DT
+            self._drive_ramped(v, w)
         self.scene_steps += 1
         self.episode_steps += 1
 
@@ -379,10 +462,12 @@ class RoboNavCore(BatchedCore):
             self._random_walk(rng)
         elif self.stage in (3, 4):
             self._place_obstacles(slice(None))
-        self._sense(slice(None), rng)
+        self._sense(slice(None), rng, self._keep_out(x0, y0, path0))
         if self.frame_stack > 1:
             self.history[:, :-1] = self.history[:, 1:]
         self.history[:, -1] = self.ranges
+        min_range = self.ranges.min(axis=1)
+        self.range_sum += min_range
         self.clearance_sum += self.clearance
         np.minimum(self.min_clearance, self.clearance, out=self.min_clearance)
         self._trail_ptr += 1
@@ -396,38 +481,143 @@ class RoboNavCore(BatchedCore):
         # 2 ** (D_current / D_goal_at_spawn); env_specs A.3.
         yaw_reward = 1.0 - 2.0 * np.abs(wrap_angle(heading - self._yaw_gain * w)) / np.pi
         reward = 5.0 * yaw_reward * np.exp2(dist / self.goal_distance)
-        min_range = self.ranges.min(axis=1)
         if self.stage == 4:
             reward = reward - 5.0 * (min_range < 0.5)
-        # The 24 beams can straddle a corner, so the exact clearance also counts: the robot
-        # stops <= 0.13 m from any surface and never passes through a wall.
-        collision = (min_range < COLLISION_RANGE) | (self.clearance < COLLISION_RANGE)
-        reached = (dist < GOAL_RADIUS) & ~collision
+        # ROBOTIS: a collision is a beam reading below 0.13 m. "clearance" also counts the
+        # exact distance to the nearest surface (catches corners between two beams).
+        collision = min_range < COLLISION_RANGE
+        if self.collision_rule == "clearance":
+            collision |= self.clearance < COLLISION_RANGE
+        self.n_collisions += collision
+        self.leg_collided |= collision
+        near = dist < GOAL_RADIUS
+        terminate_on_collision = self.collision_mode == "terminate"
+        reached = near & ~collision if terminate_on_collision else near
         reward = np.where(reached, GOAL_REWARD[self.stage], reward)
         reward = np.where(collision, COLLISION_REWARD[self.stage], reward)
         self.n_goals += reached
+        self.clean_goals += reached & ~self.leg_collided
+        self.leg_collided &= ~reached
         target = self.goals_per_episode
         if target is None:
-            success = self.n_goals >= 1
-            respawn, terminated = reached, collision
+            success = (self.n_goals >= 1) & (self.n_collisions == 0)
+            respawn = reached
+            terminated = collision if terminate_on_collision else np.zeros_like(collision)
         else:
-            success = self.n_goals >= target
-            finished = reached & success
-            respawn, terminated = reached & ~finished, collision | finished
+            finished = reached & (self.n_goals >= target)
+            respawn = reached & ~finished
+            if terminate_on_collision:
+                success = (self.n_goals >= target) & ~collision
+                terminated = collision | finished
+            else:  # RoboNav's move_base logger: every leg reached without a collision
+                success = self.clean_goals >= target
+                terminated = finished
         if respawn.any():
             i = np.nonzero(respawn)[0]
             self._respawn_goals(i, rng)
             self._update_goal_polar(i)
         info = {
-            "is_success": success & ~collision,
+            "is_success": success,
             "collision": collision,
             "goal_reached": reached,
             "n_goals": self.n_goals.copy(),
+            "clean_goals": self.clean_goals.copy(),
+            "collisions": self.n_collisions.copy(),
             "path_length": self.path_length.copy(),
-            "clearance": self.clearance_sum / self.episode_steps,
+            "clearance": self.range_sum / self.episode_steps,
+            "geometric_clearance": self.clearance_sum / self.episode_steps,
             "min_clearance": self.min_clearance.copy(),
         }
         return reward, terminated, info
+
+    def _drive(
+        self, v: np.ndarray | float, w: np.ndarray, dt: float, discrete: np.ndarray | None = None
+    ) -> None:
+        """Exact unicycle motion at constant (v, w) for `dt`; adds |v| dt to the path length.
+
+        The arc of radius v / w has the chord v dt sinc(w dt / 2) in the direction
+        yaw + w dt / 2 (a straight line when w = 0).
+        """
+        half = w * (dt / 2)
+        if discrete is not None and dt == DT:
+            chord = (LINEAR_VEL * DT) * _DISCRETE_SINC[discrete]
+        else:
+            chord = v * dt * np.sinc(half / np.pi)
+        mid = self.yaw + half
+        self.x = self.x + chord * np.cos(mid)
+        self.y = self.y + chord * np.sin(mid)
+        self.yaw = wrap_angle(mid + half)
+        self.path_length += np.abs(v) * dt
+
+    def _drive_ramped(self, v: np.ndarray | float, w: np.ndarray) -> None:
+        """`wheel_acceleration`: gazebo_ros_diff_drive's wheel ramp at its 30 Hz update.
+
+        The plugin (`UpdateChild`) turns (v, w) into wheel rim speeds v -+ w L / 2 and, per
+        update, moves each wheel's speed towards its target by at most `wheelAcceleration`
+        (m/s^2) x the update period; when either wheel is within 0.01 m/s of its target,
+        both are set to their targets. The wheels are taken to follow the command exactly.
+        """
+        target = np.stack(
+            np.broadcast_arrays(v - w * (WHEEL_SEPARATION / 2), v + w * (WHEEL_SEPARATION / 2)),
+            axis=1,
+        )
+        n_sub = round(DT * DIFF_DRIVE_RATE)
+        dt = DT / n_sub
+        limit = self.wheel_acceleration * dt
+        speed = self.wheel_speed
+        for _ in range(n_sub):
+            err = target - speed
+            snap = (np.abs(err) < 0.01).any(axis=1, keepdims=True)
+            speed = np.where(snap, target, speed + np.clip(err, -limit, limit))
+            v_now = (speed[:, 0] + speed[:, 1]) / 2
+            w_now = (speed[:, 1] - speed[:, 0]) / WHEEL_SEPARATION
+            self._drive(v_now, w_now, dt)
+        self.wheel_speed = speed
+
+    def _keep_out(self, x0: np.ndarray, y0: np.ndarray, path0: np.ndarray) -> np.ndarray:
+        """Stop the body entering a surface; return the exact clearance after that.
+
+        Closer than CONTACT_RADIUS to a cylinder, the robot is pushed out radially (a moving
+        cylinder shoves it, a static one makes it slide); a move that would bring it closer
+        than that to a wall stops where the body touches it (bisection along the step from
+        (x0, y0)). Whether that was a collision is the LiDAR's call (`step`), as in Gazebo,
+        where the body stops at the wall and the scan decides. The path length of a stopped
+        or shoved robot is its actual displacement (from `path0`, the length before the step).
+        """
+        clear = self._clearance(slice(None))
+        touching = clear < CONTACT_RADIUS
+        if not touching.any():
+            return clear
+        i = np.nonzero(touching)[0]
+        x, y = self.x[i], self.y[i]
+        if len(self._radius):
+            ox, oy = self.ox[i], self.oy[i]
+            dx, dy = x[:, None] - ox, y[:, None] - oy
+            dist = np.hypot(dx, dy)
+            j = (dist - self._radius).argmin(axis=1)
+            rows = np.arange(len(i))
+            d, r = dist[rows, j], self._radius[j]
+            scale = np.where(
+                d - r < CONTACT_RADIUS, (r + CONTACT_RADIUS) / np.maximum(d, 1e-9), 1.0
+            )
+            x = ox[rows, j] + dx[rows, j] * scale
+            y = oy[rows, j] + dy[rows, j] * scale
+        ax, ay = x0[i], y0[i]
+        in_wall = self._walls.nearest(x, y) < CONTACT_RADIUS
+        if in_wall.any():
+            # Largest fraction f of the move (x0, y0) -> (x, y) that keeps the body out.
+            lo, hi = np.zeros(len(i)), np.ones(len(i))
+            for _ in range(12):
+                f = np.where(in_wall, (lo + hi) / 2, 1.0)
+                ok = self._walls.nearest(ax + f * (x - ax), ay + f * (y - ay)) >= CONTACT_RADIUS
+                lo = np.where(in_wall & ok, f, lo)
+                hi = np.where(in_wall & ~ok, f, hi)
+            f = np.where(in_wall, lo, 1.0)
+            x, y = ax + f * (x - ax), ay + f * (y - ay)
+        self.x[i], self.y[i] = x, y
+        self.path_length[i] = path0[i] + np.hypot(x - ax, y - ay)
+        clear[i] = self._clearance(i)
+        return clear
 
     def _respawn_goals(self, idx: np.ndarray, rng: np.random.Generator) -> None:
         """Next goal for envs `idx`: the pinned queue first, else the ROBOTIS rules."""

@@ -79,7 +79,7 @@ class MoveBasePlanner:
         self.cfg = config or PlannerConfig()
         self.frame_stack = frame_stack
         # The env's LiDAR layout (`core.beam_angles`); the scan lies in the observation.
-        self.beam_angles = np.asarray(BEAM_ANGLES if beam_angles is None else beam_angles)
+        self.beam_angles = np.asarray(BEAM_ANGLES["gazebo"] if beam_angles is None else beam_angles)
         if self.beam_angles.shape != (N_BEAMS,):
             raise ValueError(
                 f"beam_angles must have shape ({N_BEAMS},), got {self.beam_angles.shape}"
