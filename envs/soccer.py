@@ -107,14 +107,15 @@ def first_entry(p0: np.ndarray, d: np.ndarray, c: np.ndarray, radius: float) -> 
     """Smallest t in [0, 1] with |p0 + t d - c| <= radius; inf where the segment misses.
 
     t = 0 where p0 is already inside. Shapes broadcast over the leading axes; `d` nonzero.
+    Solves |rel + t d|^2 = radius^2 (rel = p0 - c) for its smaller root.
     """
-    rel = p0 - c
-    a = np.sum(d * d, axis=-1)
-    b = np.sum(d * rel, axis=-1)
-    cc = np.sum(rel * rel, axis=-1) - radius * radius
+    rel_x, rel_y = p0[..., 0] - c[..., 0], p0[..., 1] - c[..., 1]
+    d_x, d_y = d[..., 0], d[..., 1]
+    a = d_x * d_x + d_y * d_y
+    b = d_x * rel_x + d_y * rel_y
+    cc = rel_x * rel_x + rel_y * rel_y - radius * radius
     disc = b * b - a * cc
-    with np.errstate(invalid="ignore"):
-        t = (-b - np.sqrt(disc)) / a
+    t = (-b - np.sqrt(np.maximum(disc, 0.0))) / a
     hit = (disc >= 0) & (t <= 1.0) & (t >= 0.0)
     return np.where(cc <= 0, 0.0, np.where(hit, t, np.inf))
 
@@ -489,10 +490,12 @@ class SoccerNavCore(BatchedCore):
         t_goal = first_entry(p0, d, self.goal, self.goal_tolerance)
         # Leaving the field: the first t where |x| or |y| passes the interior bound.
         end = p0 + d
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_axis = np.where(np.abs(end) > self.bound, (np.sign(d) * self.bound - p0) / d, np.inf)
-        t_wall = np.clip(t_axis.min(axis=1), 0.0, 1.0)
-        t_wall[~np.isfinite(t_axis.min(axis=1))] = np.inf
+        t_wall = np.full(self.num_envs, np.inf)
+        outside = np.abs(end) > self.bound
+        if outside.any():  # d is nonzero on an axis where the step crosses the bound
+            t_axis = np.full_like(end, np.inf)
+            np.divide(np.sign(d) * self.bound - p0, d, out=t_axis, where=outside)
+            t_wall = np.maximum(t_axis.min(axis=1), 0.0)
         t_obst = np.full(self.num_envs, np.inf)
         if self.obstacle_active.shape[1]:
             t_each = first_entry(p0[:, None], d[:, None], self.obstacles_xy, self.contact_radius)

@@ -77,6 +77,25 @@ def test_first_entry_hand_cases():
     np.testing.assert_allclose(first_entry(p0, d, c, 0.1), [0.4, 0.0, np.inf, np.inf])
 
 
+coord = st.floats(-3.0, 3.0)
+
+
+@settings(derandomize=True, max_examples=300, deadline=None)
+@given(coord, coord, coord, coord, coord, coord)
+def test_first_entry_agrees_with_segment_distance(x0, y0, dx, dy, cx, cy):
+    """The segment enters the 0.2 m disk iff its distance to the centre is <= 0.2, and the
+    entry point lies on the circle (or is the start, when that is inside)."""
+    p0, d, c = np.array([x0, y0]), np.array([dx, dy]), np.array([cx, cy])
+    if np.hypot(dx, dy) < 1e-3:
+        return
+    t = float(first_entry(p0, d, c, 0.2))
+    dist = float(segment_point_distance(p0, p0 + d, c))
+    if abs(dist - 0.2) > 1e-9:
+        assert np.isfinite(t) == (dist < 0.2)
+    if 0 < t <= 1:
+        assert abs(np.hypot(*(p0 + t * d - c)) - 0.2) < 1e-6
+
+
 def test_observation_hand_computed():
     """Robot at the origin facing +y: target at (1, 1) is 45 deg to the right; the nearest of
     two obstacles, (-0.5, 0), is 90 deg to the left at 0.5 m."""
