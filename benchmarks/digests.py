@@ -6,7 +6,8 @@ not move the digest), then hashes, in a fixed order, every tensor of the online 
 networks (parameters and buffers) and of the optimisers' states, and separately the logged
 training metrics. Run it before and after a change that must not alter training (e.g. in a
 `git worktree` of the base commit) and compare the lines: any difference in any bit of any
-parameter changes the digest.
+parameter changes the digest (64 bits of SHA-1 are printed per digest). A third digest
+covers `act()` on fixed observations after training, which training itself never calls.
 
 Only public attributes are read (`actor`, `critic_target`, `optimizer`, ...), so the script
 runs unchanged on older and newer checkouts.
@@ -24,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from rlcore import DDPG, DQN, TD3
+from rlcore import DDPG, DQN, REINFORCE, TD3
 
 torch.set_num_threads(1)
 
@@ -39,8 +40,9 @@ STATE = {
         "critic_optimizer",
     ),
     "dqn": ("q_net", "q_target", "optimizer"),
+    "reinforce": ("actor", "optimizer", "value", "value_optimizer"),
 }
-METRICS = ("critic_loss", "actor_loss", "q_mean", "loss", "ep_return_mean")
+METRICS = ("critic_loss", "actor_loss", "q_mean", "loss", "policy_loss", "ep_return_mean")
 
 
 def _actor_critic(cls, seed: int, **extra):
@@ -101,6 +103,29 @@ def _dqn(seed: int, **extra):
     return DQN(gym.make("CartPole-v1"), seed=seed, device="cpu", **settings), 100 + 4 * 768
 
 
+def _reinforce(seed: int, **extra):
+    """Continuous REINFORCE with a value baseline on Pendulum: 4 updates of 2 episodes."""
+    settings = dict(
+        hidden=(32, 32),
+        value_hidden=(32, 32),
+        learning_rate=1e-3,
+        value_lr=1e-3,
+        batch_episodes=2,
+        baseline="value",
+        normalize_returns=False,
+        ent_coef=0.0,
+        action_squash="tanh",
+        log_std_init=0.0,
+        value_steps=1,
+        gamma=0.99,
+        max_grad_norm=None,
+        log_interval=400,
+        flush_denormal=True,
+    )
+    settings.update(extra)
+    return REINFORCE(gym.make("Pendulum-v1"), seed=seed, device="cpu", **settings), 1600
+
+
 # name -> (factory, hand-written gradients on?). The autograd cases build the same agent
 # and set `agent.manual_backward = False` before training.
 CASES = {
@@ -118,6 +143,8 @@ CASES = {
     "Double DQN CartPole": (lambda: _dqn(0), True),
     "Double DQN CartPole autograd": (lambda: _dqn(0), False),
     "DQN CartPole mse": (lambda: _dqn(1, double=False, loss="mse"), True),
+    "REINFORCE Pendulum": (lambda: _reinforce(0), None),  # autograd only
+    "REINFORCE Pendulum clip": (lambda: _reinforce(1, action_squash="clip"), None),
 }
 
 
@@ -131,14 +158,22 @@ def _hash_state(h, obj) -> None:
             h.update(repr(value).encode())
 
 
-def digest(case: str) -> tuple[str, str]:
-    """(parameter digest, metrics digest) of one case after training."""
+def digest(case: str) -> tuple[str, str, str]:
+    """(parameters, metrics, actions) digests of one case after training; actions: act()
+    on fixed observations, deterministic and sampled (act_rng)."""
     factory, manual = CASES[case]
     agent, steps = factory()
-    if not manual:
+    if manual is False:
         agent.manual_backward = False
     agent.learn(steps)
-    names = STATE["dqn" if isinstance(agent, DQN) else "actor_critic"]
+    kind = (
+        "dqn"
+        if isinstance(agent, DQN)
+        else "reinforce"
+        if isinstance(agent, REINFORCE)
+        else "actor_critic"
+    )
+    names = [n for n in STATE[kind] if getattr(agent, n, None) is not None]
     h = hashlib.sha1()
     for name in names:
         h.update(name.encode())
@@ -148,7 +183,11 @@ def digest(case: str) -> tuple[str, str]:
         for key in METRICS:
             if key in row:
                 m.update(f"{key}={np.float64(row[key]).hex()};".encode())
-    return h.hexdigest(), m.hexdigest()
+    obs = np.random.default_rng(123).uniform(-1.0, 1.0, (64, *agent.observation_space.shape))
+    a = hashlib.sha1()
+    for deterministic in (True, False):
+        a.update(np.ascontiguousarray(agent.act(obs.astype(np.float32), deterministic)).tobytes())
+    return h.hexdigest(), m.hexdigest(), a.hexdigest()
 
 
 def main() -> None:
@@ -156,8 +195,10 @@ def main() -> None:
     parser.add_argument("--case", action="append", choices=sorted(CASES), help="default: all")
     args = parser.parse_args()
     for case in args.case or list(CASES):
-        params, metrics = digest(case)
-        print(f"{case:30s} params {params}  metrics {metrics}", flush=True)
+        params, metrics, acts = digest(case)
+        print(
+            f"{case:28s} params {params[:16]}  metrics {metrics[:16]}  act {acts[:16]}", flush=True
+        )
 
 
 if __name__ == "__main__":

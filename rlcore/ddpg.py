@@ -20,19 +20,77 @@ import torch
 from rlcore.agent import space_text
 from rlcore.config import DDPGConfig
 from rlcore.exploration import current_scale, make_noise
-from rlcore.nn import Actor, EnsembleCritic
+from rlcore.nn import Actor, EnsembleCritic, unit_to_box
 from rlcore.off_policy import OffPolicyAgent
 from rlcore.optim import Adam, FlatParameters, clip_grad_norm
 from rlcore.targets import soft_update
 
 
-def _critic_loss(error: torch.Tensor) -> torch.Tensor:
+def critic_loss(error: torch.Tensor) -> torch.Tensor:
     """sum over critics of the mean squared TD error; error = Q(s, a) - y, (n_critics, B)."""
     return error.pow(2).mean(dim=1).sum()
 
 
-def _actor_loss(q1: torch.Tensor) -> torch.Tensor:
+def actor_loss(q1: torch.Tensor) -> torch.Tensor:
+    """-mean_b Q_1(s_b, mu(s_b)): its gradient is minus the deterministic policy gradient."""
     return -q1.mean()
+
+
+# --- the one seam: where the update's gradients come from ------------------------------------
+# Both classes write d loss / d parameters into the networks' .grad (the flat gradient of
+# rlcore.optim) and return what the update logs; DDPG._build picks one (`manual_backward`).
+
+
+class AutogradGradients:
+    """critic_loss and actor_loss differentiated by torch.autograd: works for every network."""
+
+    hand_written = False
+
+    def __init__(self, actor: Actor, critic: EnsembleCritic, actor_opt: Adam, critic_opt: Adam):
+        self.actor, self.critic = actor, critic
+        self.actor_optimizer, self.critic_optimizer = actor_opt, critic_opt
+
+    def critic_grads(self, obs, actions, target) -> tuple[torch.Tensor, torch.Tensor]:
+        """Gradient of critic_loss(Q(s, a) - y); returns (Q(s, a), Q(s, a) - y)."""
+        q = self.critic(obs, actions)
+        error = q - target
+        self.critic_optimizer.zero_grad()
+        critic_loss(error).backward()
+        return q, error
+
+    def actor_grads(self, obs: torch.Tensor) -> torch.Tensor:
+        """Gradient of actor_loss for the actor only; returns Q_1(s, mu(s))."""
+        q1 = self.critic.q1(obs, self.actor.forward_normalized(obs))
+        self.actor_optimizer.zero_grad()
+        # inputs=: the critic's weight gradients are never needed here.
+        actor_loss(q1).backward(inputs=self.actor_optimizer.flat.params)
+        return q1
+
+
+class HandWrittenGradients:
+    """The same gradients from rlcore.nn's backward passes, without building a graph
+    (Linear layers with ReLU or Tanh only; bit-identical to autograd on CPU, checked by
+    tests/test_manual_backward.py and benchmarks/digests.py)."""
+
+    hand_written = True
+
+    def __init__(self, actor: Actor, critic: EnsembleCritic, batch_size: int, device):
+        self.actor, self.critic = actor, critic
+        b = batch_size
+        self._two_over_b = torch.tensor(2.0 / b, device=device)  # d critic_loss / d error
+        self._grad_q1 = torch.full((b, 1), -1.0 / b, device=device)  # d actor_loss / d q1
+
+    def critic_grads(self, obs, actions, target) -> tuple[torch.Tensor, torch.Tensor]:
+        q, inputs = self.critic.forward_cached(obs, actions)  # (n_critics, B)
+        error = q - target
+        self.critic.backward_cached(inputs, error * self._two_over_b)
+        return q, error
+
+    def actor_grads(self, obs: torch.Tensor) -> torch.Tensor:
+        action, cache = self.actor.forward_cached(obs)
+        q1, grad_action = self.critic.q1_action_grad(obs, action, self._grad_q1)
+        self.actor.backward_cached(cache, grad_action)
+        return q1
 
 
 class DDPG(OffPolicyAgent):
@@ -56,13 +114,13 @@ class DDPG(OffPolicyAgent):
         cfg = self.config
         space = self.action_space
         self.action_dim = int(np.prod(space.shape))
-        self._low = space.low.astype(np.float32).reshape(-1)
-        self._high = space.high.astype(np.float32).reshape(-1)
-        self._half_range = 0.5 * (self._high - self._low)  # x 0.5 is exact: same numbers
+        low = space.low.astype(np.float32).reshape(-1)
+        high = space.high.astype(np.float32).reshape(-1)
+        self._box = (low, 0.5 * (high - low), high)  # unit_to_box's (low, half_range, high)
         self.actor = Actor(
             self.obs_dim,
-            self._low,
-            self._high,
+            low,
+            high,
             cfg.actor_hidden,
             batch_norm=cfg.batch_norm,
             final_layer_init=cfg.final_layer_init,
@@ -85,20 +143,13 @@ class DDPG(OffPolicyAgent):
         self.critic_optimizer = Adam(
             self.critic, cfg.critic_lr, weight_decay=cfg.critic_weight_decay
         )
-        self._actor_flat = self.actor_optimizer.flat
-        self._critic_flat = self.critic_optimizer.flat
-        self._actor_params = self._actor_flat.params
         self._target_params = [
             FlatParameters(self.actor_target, grads=False).data,
             FlatParameters(self.critic_target, grads=False).data,
         ]
-        self._online_params = [self._actor_flat.data, self._critic_flat.data]
-        # Hand-written gradients (rlcore.nn) where the networks allow; False forces autograd.
-        self.manual_backward = (
-            self.critic.has_manual_backward() and self.actor.has_manual_backward()
-        )
-        b = cfg.batch_size
-        self._actor_grad_q1 = torch.full((b, 1), -1.0 / b, device=self.device)  # d(-mean)/dq1
+        self._online_params = [self.actor_optimizer.flat.data, self.critic_optimizer.flat.data]
+        # Where the gradients come from: hand-written (rlcore.nn) where the networks allow.
+        self.manual_backward = self._has_manual_backward()
         # BatchNorm statistics follow the online nets (the action-box buffers never change).
         self._online_buffers, self._target_buffers = [], []
         if cfg.batch_norm:
@@ -116,6 +167,31 @@ class DDPG(OffPolicyAgent):
     def policy(self) -> torch.nn.Module:
         return self.actor
 
+    def _has_manual_backward(self) -> bool:
+        return self.critic.has_manual_backward() and self.actor.has_manual_backward()
+
+    @property
+    def manual_backward(self) -> bool:
+        """True: the update uses hand-written gradients (HandWrittenGradients), the default
+        where the networks allow; set False to force autograd (AutogradGradients)."""
+        return self._gradients.hand_written
+
+    @manual_backward.setter
+    def manual_backward(self, on: bool) -> None:
+        if on and not self._has_manual_backward():
+            raise ValueError(
+                f"{self.algorithm}: these networks have no hand-written backward (BatchNorm, "
+                "or an activation other than relu/tanh); manual_backward must stay False"
+            )
+        if on:
+            self._gradients = HandWrittenGradients(
+                self.actor, self.critic, self.config.batch_size, self.device
+            )
+        else:
+            self._gradients = AutogradGradients(
+                self.actor, self.critic, self.actor_optimizer, self.critic_optimizer
+            )
+
     def _set_acting_mode(self) -> None:
         # BatchNorm: act with running statistics; train() only inside the update.
         if self.config.batch_norm:
@@ -124,9 +200,8 @@ class DDPG(OffPolicyAgent):
     # --- acting -----------------------------------------------------------------------------
 
     def _to_env(self, normalized: np.ndarray) -> np.ndarray:
-        env = self._low + (normalized + 1.0) * self._half_range
-        # Rounding must not leave the box (maximum/minimum: np.clip's wrapper costs more).
-        np.minimum(np.maximum(env, self._low, out=env), self._high, out=env)
+        """Actions in [-1, 1] (numpy, as stored) -> env actions in the Box."""
+        env = unit_to_box(normalized, *self._box)
         return env.reshape(len(normalized), *self.action_space.shape)
 
     def _predict(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
@@ -139,9 +214,7 @@ class DDPG(OffPolicyAgent):
             )
             noise = self.act_rng.normal(0.0, sigma, size=tuple(y.shape))
             y = (y + torch.as_tensor(noise, dtype=y.dtype, device=y.device)).clamp(-1.0, 1.0)
-        low, high = self.actor.center - self.actor.scale, self.actor.center + self.actor.scale
-        action = torch.minimum(torch.maximum(self.actor.to_box(y), low), high)
-        return action.reshape(len(y), *self.action_space.shape)
+        return self.actor.to_box(y).reshape(len(y), *self.action_space.shape)
 
     def _random_actions(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         y = self.rng.uniform(-1.0, 1.0, size=(n, self.action_dim)).astype(np.float32)
@@ -204,62 +277,45 @@ class DDPG(OffPolicyAgent):
         return rewards + self._const(cfg.gamma) * not_done * q_next
 
     def _train(self, gradient_steps: int) -> None:
+        """Algorithm 1 of Fujimoto et al. 2018 (of Lillicrap et al. 2016 with one critic,
+        policy_delay 1 and no target smoothing), `gradient_steps` times."""
         cfg = self.config
         if cfg.batch_norm:
             self.actor.train()
         for _ in range(gradient_steps):
             batch = self.buffer.sample(cfg.batch_size)
             obs = self.preprocess(batch.obs)
-            target = self.td_target(
-                batch.rewards, self.preprocess(batch.next_obs), batch.terminated
-            )
-            if self.manual_backward:
-                q, inputs = self.critic.forward_cached(obs, batch.actions)  # (n_critics, B)
-                error = q - target
-                # d/dq of sum_i mean_b (q_ib - y_b)^2; the loss itself is only logged.
-                self.critic.backward_cached(inputs, error * self._const(2.0 / cfg.batch_size))
-                self._log_metric("critic_loss", error, _critic_loss)
-            else:
-                q = self.critic(obs, batch.actions)
-                error = q - target
-                critic_loss = _critic_loss(error)
-                self.critic_optimizer.zero_grad()
-                critic_loss.backward()
-                self._log_metric("critic_loss", critic_loss)
-            if cfg.max_grad_norm is not None:
-                clip_grad_norm(self._critic_flat, cfg.max_grad_norm)
-            self.critic_optimizer.step()
+            # y = r + gamma (1 - d) min_i Q'_i(s', mu'(s') + clipped noise)
+            y = self.td_target(batch.rewards, self.preprocess(batch.next_obs), batch.terminated)
+            # critic: minimise critic_loss = sum_i mean_b (Q_i(s, a) - y)^2
+            q, error = self._gradients.critic_grads(obs, batch.actions, y)
+            self._log_metric("critic_loss", error, critic_loss)  # reduced when logged
+            self._descend(self.critic_optimizer)
             self.num_updates += 1
             self._log_metric("q_mean", q[0], torch.mean)
-            if self.num_updates % cfg.policy_delay == 0:
+            if self.num_updates % cfg.policy_delay == 0:  # delayed policy and target updates
                 self._update_actor(obs)
         self._set_acting_mode()
 
     def _update_actor(self, obs: torch.Tensor) -> None:
-        """Deterministic policy gradient through the first critic, then the target updates."""
+        """actor: minimise actor_loss = -mean Q_1(s, mu(s)); targets: Polyak step with tau."""
         cfg = self.config
         if cfg.batch_norm:
             self.critic.eval()  # the actor's batch must not move the critic's statistics
-        if self.manual_backward:
-            # loss = -mean_b Q1(s_b, mu(s_b)), differentiated by hand.
-            action, cache = self.actor.forward_cached(obs)
-            q1, grad_action = self.critic.q1_action_grad(obs, action, self._actor_grad_q1)
-            self.actor.backward_cached(cache, grad_action)
-            self._log_metric("actor_loss", q1, _actor_loss)
-        else:
-            actor_loss = _actor_loss(self.critic.q1(obs, self.actor.forward_normalized(obs)))
-            self.actor_optimizer.zero_grad()
-            # Gradients for the actor only: the critic's weight gradients are never needed.
-            actor_loss.backward(inputs=self._actor_params)
-            self._log_metric("actor_loss", actor_loss)
-        if cfg.max_grad_norm is not None:
-            clip_grad_norm(self._actor_flat, cfg.max_grad_norm)
-        self.actor_optimizer.step()
+        q1 = self._gradients.actor_grads(obs)
+        self._log_metric("actor_loss", q1, actor_loss)
+        self._descend(self.actor_optimizer)
         if cfg.batch_norm:
             self.critic.train()
         soft_update(self._target_params, self._online_params, cfg.tau)
         if self._target_buffers:
             torch._foreach_copy_(self._target_buffers, self._online_buffers)
+
+    def _descend(self, optimizer: Adam) -> None:
+        """One optimiser step on the gradients just written, clipped if configured."""
+        if self.config.max_grad_norm is not None:
+            clip_grad_norm(optimizer.flat, self.config.max_grad_norm)
+        optimizer.step()
 
     # --- checkpoint hooks ----------------------------------------------------------------------
 

@@ -18,6 +18,64 @@ from rlcore.optim import Adam, FlatParameters, clip_grad_norm
 from rlcore.targets import soft_update
 
 
+def td_loss(error: torch.Tensor, kind: str) -> torch.Tensor:
+    """Mean loss of the TD errors Q(s, a) - y: "huber" (delta 1, as Mnih et al. 2015 clip
+    the error term) or "mse"."""
+    if kind == "huber":
+        return F.smooth_l1_loss(error, torch.zeros_like(error))
+    return error.pow(2).mean()
+
+
+# --- the one seam: where the update's gradients come from ------------------------------------
+# forward() runs the online net on a batch and keeps what backward() needs; backward() writes
+# d td_loss(Q(s, a) - y) / d parameters into the net's .grad (the flat gradient of
+# rlcore.optim). DQN._build picks one (`manual_backward`).
+
+
+class AutogradGradients:
+    """td_loss differentiated by torch.autograd: works for every network (dueling too)."""
+
+    hand_written = False
+
+    def __init__(self, q_net: QNetwork, optimizer: Adam, loss: str) -> None:
+        self.q_net, self.optimizer, self.loss = q_net, optimizer, loss
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, None]:
+        return self.q_net(obs), None
+
+    def backward(self, cache, q_all, error: torch.Tensor, actions) -> None:
+        self.optimizer.zero_grad()
+        td_loss(error, self.loss).backward()
+
+
+class HandWrittenGradients:
+    """The same gradients from rlcore.nn's backward pass, without building a graph (MLP
+    Q-networks with ReLU or Tanh; bit-identical to autograd on CPU, checked by
+    tests/test_manual_backward.py and benchmarks/digests.py)."""
+
+    hand_written = True
+
+    def __init__(self, q_net: QNetwork, batch_size: int, loss: str, device) -> None:
+        self.q_net, self.loss = q_net, loss
+        # d td_loss / d error, per sample: clip(error, -1, 1) / n (Huber), 2 error / n (MSE)
+        n = batch_size
+        self._factor = torch.tensor(1.0 / n if loss == "huber" else 2.0 / n, device=device)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        return self.q_net.forward_cached(obs)
+
+    def backward(self, inputs, q_all: torch.Tensor, error: torch.Tensor, actions) -> None:
+        """`q_all` = Q(s, .) of the batch (the first rows of the forward pass): the gradient
+        goes into the taken action's column, backward over those rows only."""
+        if self.loss == "huber":
+            grad_q = error.clamp(-1.0, 1.0).mul_(self._factor)
+        else:
+            grad_q = error * self._factor
+        grad_all = torch.zeros_like(q_all).scatter_(1, actions, grad_q[:, None])
+        n = len(q_all)
+        self.q_net.backward_cached([x[:n] for x in inputs], grad_all)
+
+
 class DQN(OffPolicyAgent):
     """Q-learning with a replay buffer, a target network and epsilon-greedy exploration.
 
@@ -48,7 +106,7 @@ class DQN(OffPolicyAgent):
         self.optimizer = Adam(self.q_net, cfg.learning_rate)  # flat parameters: rlcore.optim
         self._online_params = [self.optimizer.flat.data]
         self._target_params = [FlatParameters(self.q_target, grads=False).data]
-        # Hand-written gradients (rlcore.nn) where the network allows; False forces autograd.
+        # Where the gradients come from: hand-written (rlcore.nn) where the network allows.
         self.manual_backward = self.q_net.has_manual_backward()
         self._build_buffer((), discrete=True)
         self._target_updates = 0
@@ -56,6 +114,27 @@ class DQN(OffPolicyAgent):
     @property
     def policy(self) -> torch.nn.Module:
         return self.q_net
+
+    @property
+    def manual_backward(self) -> bool:
+        """True: the update uses hand-written gradients (HandWrittenGradients), the default
+        where the network allows; set False to force autograd (AutogradGradients)."""
+        return self._gradients.hand_written
+
+    @manual_backward.setter
+    def manual_backward(self, on: bool) -> None:
+        loss = self.config.loss
+        if on and not self.q_net.has_manual_backward():
+            raise ValueError(
+                "DQN: this Q-network has no hand-written backward (dueling, or an activation "
+                "other than relu/tanh); manual_backward must stay False"
+            )
+        if on:
+            self._gradients = HandWrittenGradients(
+                self.q_net, self.config.batch_size, loss, self.device
+            )
+        else:
+            self._gradients = AutogradGradients(self.q_net, self.optimizer, loss)
 
     @property
     def exploration_rate(self) -> float:
@@ -98,6 +177,7 @@ class DQN(OffPolicyAgent):
         return a + self.action_start, a
 
     def _train(self, gradient_steps: int) -> None:
+        """The update of Mnih et al. 2015 with the Double DQN target, `gradient_steps` times."""
         cfg = self.config
         n = cfg.batch_size
         for _ in range(gradient_steps):
@@ -106,41 +186,24 @@ class DQN(OffPolicyAgent):
             next_obs = self.preprocess(batch.next_obs)
             # Double DQN: one online pass over [s; s'] serves Q(s, a) and the argmax at s'.
             online_in = torch.cat([obs, next_obs]) if cfg.double else obs
-            if self.manual_backward:
-                q_online, inputs = self.q_net.forward_cached(online_in)
-            else:
-                q_online = self.q_net(online_in)
+            q_online, cache = self._gradients.forward(online_in)
             q_all = q_online[:n]
             q_next_online = q_online[n:] if cfg.double else None
-            target = self.td_target(batch.rewards, next_obs, batch.terminated, q_next_online)
+            # y = r + gamma (1 - d) Q'(s', argmax_a Q(s', a))
+            y = self.td_target(batch.rewards, next_obs, batch.terminated, q_next_online)
             q = q_all.gather(1, batch.actions).squeeze(1)
-            if self.manual_backward:
-                # d loss / d q: clip(q - y, -1, 1) / n for Huber, 2 (q - y) / n for MSE,
-                # placed in the taken action's column; backward over the first n rows only.
-                error = q - target
-                if cfg.loss == "huber":
-                    grad_q = error.clamp(-1.0, 1.0).mul_(self._const(1.0 / n))
-                else:
-                    grad_q = error * self._const(2.0 / n)
-                grad_all = torch.zeros_like(q_all).scatter_(1, batch.actions, grad_q[:, None])
-                self.q_net.backward_cached([x[:n] for x in inputs], grad_all)
-                self._log_metric("loss", error, self._loss_of_error)  # reduced when logged
-            else:
-                loss = self._loss_of_error(q - target)
-                self.optimizer.zero_grad()
-                loss.backward()
-                self._log_metric("loss", loss)
+            # minimise td_loss(Q(s, a) - y)
+            error = q - y
+            self._gradients.backward(cache, q_all, error, batch.actions)
+            self._log_metric("loss", error, self._td_loss)  # reduced when logged
             if cfg.max_grad_norm is not None:
                 clip_grad_norm(self.optimizer.flat, cfg.max_grad_norm)
             self.optimizer.step()
             self.num_updates += 1
             self._log_metric("q_mean", q, torch.mean)
 
-    def _loss_of_error(self, error: torch.Tensor) -> torch.Tensor:
-        """The configured loss of the TD errors Q(s, a) - y: Huber (delta 1) or MSE, mean."""
-        if self.config.loss == "huber":
-            return F.smooth_l1_loss(error, torch.zeros_like(error))
-        return error.pow(2).mean()
+    def _td_loss(self, error: torch.Tensor) -> torch.Tensor:
+        return td_loss(error, self.config.loss)
 
     @torch.no_grad()
     def td_target(

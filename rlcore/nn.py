@@ -213,11 +213,25 @@ class QNetwork(nn.Module):
         self.body.backward_cached(inputs, grad_q)
 
 
+def unit_to_box(y, low, half_range, high):
+    """The [-1, 1] -> Box map, per dimension: low + (y + 1) * half_range, half_range =
+    (high - low) / 2, then clipped into [low, high] (rounding must not leave the box).
+
+    numpy arrays (clipped in place: y's result is a fresh array) or torch tensors alike;
+    the one definition behind DDPG's exploration actions, Actor.to_box and REINFORCE.
+    """
+    box = low + (y + 1.0) * half_range
+    if isinstance(box, np.ndarray):  # maximum/minimum with out=: np.clip's wrapper costs more
+        return np.minimum(np.maximum(box, low, out=box), high, out=box)
+    return torch.minimum(torch.maximum(box, low), high)
+
+
 class Actor(nn.Module):
     """Deterministic policy: an MLP with tanh output in [-1, 1], mapped affinely to the Box.
 
-    The map uses each dimension's own low/high: action = low + (y + 1) / 2 * (high - low).
-    `forward_normalized` returns y itself, which the TD3 target smoothing works on.
+    The map uses each dimension's own low/high: action = low + (y + 1) / 2 * (high - low)
+    (`unit_to_box`). `forward_normalized` returns y itself, which the TD3 target smoothing
+    works on.
     """
 
     def __init__(
@@ -246,12 +260,16 @@ class Actor(nn.Module):
         )
         self.register_buffer("scale", (high_t - low_t) / 2)
         self.register_buffer("center", (high_t + low_t) / 2)
+        # The box itself, for unit_to_box; not saved (checkpoints hold scale and center).
+        self.register_buffer("low", low_t, persistent=False)
+        self.register_buffer("high", high_t, persistent=False)
 
     def forward_normalized(self, obs: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self.net(obs))
 
     def to_box(self, y: torch.Tensor) -> torch.Tensor:
-        return torch.addcmul(self.center, y, self.scale)
+        """Actions in [-1, 1] -> the Box (unit_to_box)."""
+        return unit_to_box(y, self.low, self.scale, self.high)
 
     def to_normalized(self, action: torch.Tensor) -> torch.Tensor:
         return (action - self.center) / self.scale
@@ -436,20 +454,6 @@ class EnsembleCritic(nn.Module):
             if i > 0:
                 grad = _activation_backward_(grad, inputs[i], act)
         return q1, grad[:, obs.shape[1] :]
-
-
-class Critic(EnsembleCritic):
-    """A single Q(s, a) network (DDPG)."""
-
-    def __init__(self, obs_dim: int, action_dim: int, hidden: Sequence[int] = (400, 300), **kw):
-        super().__init__(obs_dim, action_dim, hidden, n_critics=1, **kw)
-
-
-class TwinCritic(EnsembleCritic):
-    """Two Q(s, a) networks in one module (TD3's clipped double-Q)."""
-
-    def __init__(self, obs_dim: int, action_dim: int, hidden: Sequence[int] = (400, 300), **kw):
-        super().__init__(obs_dim, action_dim, hidden, n_critics=2, **kw)
 
 
 class GaussianPolicyHead(nn.Module):

@@ -12,7 +12,7 @@ import torch.nn.functional as F
 
 from rlcore.agent import Agent, LearnSession, space_text
 from rlcore.config import REINFORCEConfig
-from rlcore.nn import MLP, GaussianPolicyHead
+from rlcore.nn import MLP, GaussianPolicyHead, unit_to_box
 from rlcore.optim import Adam, clip_grad_norm
 
 
@@ -119,8 +119,9 @@ class REINFORCE(Agent):
             ).to(self.device)
             low = self.action_space.low.reshape(-1).astype(np.float32)
             high = self.action_space.high.reshape(-1).astype(np.float32)
-            self._center = torch.as_tensor((high + low) / 2, device=self.device)
-            self._scale = torch.as_tensor((high - low) / 2, device=self.device)
+            self._box = tuple(  # unit_to_box's (low, half_range, high)
+                torch.as_tensor(x, device=self.device) for x in (low, (high - low) / 2, high)
+            )
         self.optimizer = Adam(self.actor, cfg.learning_rate)
         self.value: torch.nn.Module | None = None
         if cfg.baseline == "value":
@@ -145,7 +146,7 @@ class REINFORCE(Agent):
             y = torch.tanh(raw)
         else:
             y = raw.clamp(-1.0, 1.0)
-        return (self._center + y * self._scale).reshape(len(raw), *self.action_space.shape)
+        return unit_to_box(y, *self._box).reshape(len(raw), *self.action_space.shape)
 
     def _predict(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
         dist = self.distribution(obs)

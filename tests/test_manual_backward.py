@@ -4,9 +4,11 @@ import gymnasium as gym
 import pytest
 import torch
 
-from rlcore import DDPG, DQN, TD3
+from rlcore import DDPG, DQN, TD3, ddpg, dqn
 from rlcore.nn import MLP, Actor, EnsembleCritic
 from rlcore.optim import FlatParameters
+
+ENV = {TD3: "Pendulum-v1", DQN: "CartPole-v1"}
 
 
 def _autograd_grads(module, loss_fn):
@@ -97,7 +99,9 @@ def test_training_with_hand_written_gradients_equals_autograd(cls):
         )  # fmt: skip
         agent.manual_backward = manual
         agent.learn(400)
-        params.append(torch.cat([agent._actor_flat.data, agent._critic_flat.data]).clone())
+        params.append(
+            torch.cat([agent.actor_optimizer.flat.data, agent.critic_optimizer.flat.data]).clone()
+        )
         rows.append(agent.history[-1])
     torch.testing.assert_close(params[0], params[1], rtol=1e-5, atol=1e-6)
     for key in ("critic_loss", "actor_loss", "q_mean"):  # the logged metrics agree too
@@ -122,3 +126,36 @@ def test_dqn_hand_written_gradients_equal_autograd(double, loss):
     for key in ("loss", "q_mean"):
         assert rows[0][key] == pytest.approx(rows[1][key], rel=1e-4), key
     assert not DQN("CartPole-v1", seed=0, dueling=True).manual_backward
+
+
+@pytest.mark.parametrize("cls", [TD3, DQN])
+def test_manual_backward_switch_picks_the_gradient_path(cls, monkeypatch):
+    """Bug caught: a switch that no longer selects the gradient code (the equality tests
+    above would then compare one path with itself and pass)."""
+    kw = {"actor_hidden": (8,), "critic_hidden": (8,)} if cls is TD3 else {"hidden": (8,)}
+    agent = cls(gym.make(ENV[cls]), seed=0, device="cpu", batch_size=8, learning_starts=20, **kw)
+    assert agent.manual_backward
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("hand-written gradients used")
+
+    hand_written = ddpg.HandWrittenGradients if cls is TD3 else dqn.HandWrittenGradients
+    for name in ("critic_grads", "actor_grads", "backward"):
+        if hasattr(hand_written, name):
+            monkeypatch.setattr(hand_written, name, refuse)
+    with pytest.raises(AssertionError, match="hand-written"):
+        agent.learn(30)
+    agent.manual_backward = False
+    assert not agent.manual_backward
+    agent.learn(30)  # autograd only: runs
+
+
+def test_manual_backward_refused_where_the_nets_have_none():
+    """Bug caught: forcing hand-written gradients on BatchNorm or dueling nets, whose
+    backward they do not cover, would train on wrong gradients silently."""
+    agent = DDPG("Pendulum-v1", seed=0, actor_hidden=(8,), critic_hidden=(8,), batch_norm=True)
+    with pytest.raises(ValueError, match="no hand-written backward"):
+        agent.manual_backward = True
+    dueling = DQN("CartPole-v1", seed=0, dueling=True)
+    with pytest.raises(ValueError, match="no hand-written backward"):
+        dueling.manual_backward = True
