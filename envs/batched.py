@@ -136,10 +136,6 @@ class BatchedEnv(gym.Env):
             return self.core.render_frame(0)
         return None
 
-    @property
-    def unwrapped_core(self) -> BatchedCore:
-        return self.core
-
 
 class BatchedVectorEnv(VectorEnv):
     """A `BatchedCore` with many envs, as a `gymnasium.vector.VectorEnv`.
