@@ -330,8 +330,11 @@ class RoboNavCore(BatchedCore):
         clipped = np.minimum(np.maximum(r, RANGE_MIN), RANGE_MAX)
         self.true_ranges[idx] = clipped
         if self.lidar_noise > 0:
-            noise = rng.normal(0.0, self.lidar_noise, r.shape).astype(np.float32)
-            clipped = np.minimum(np.maximum(r + noise, RANGE_MIN), RANGE_MAX)
+            # float32 draws: ~2x cheaper than float64 normals cast down, the same N(0, sigma).
+            noise = rng.standard_normal(r.shape, dtype=np.float32)
+            noise *= np.float32(self.lidar_noise)
+            noise += r
+            clipped = np.minimum(np.maximum(noise, RANGE_MIN), RANGE_MAX)
         self.ranges[idx] = clipped
         self.clearance[idx] = clear
 
@@ -565,8 +568,11 @@ class RoboNavCore(BatchedCore):
         dt = DT / n_sub
         limit = self.wheel_acceleration * dt
         speed = self.wheel_speed
-        for _ in range(n_sub):
+        for k in range(n_sub):
             err = target - speed
+            if not err.any():  # every wheel at its target: one arc for the rest of the step
+                self._drive(v, w, dt * (n_sub - k))
+                break
             snap = (np.abs(err) < 0.01).any(axis=1, keepdims=True)
             speed = np.where(snap, target, speed + np.clip(err, -limit, limit))
             v_now = (speed[:, 0] + speed[:, 1]) / 2
