@@ -209,7 +209,7 @@ def _table(args: argparse.Namespace) -> None:
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for stage in args.stage:
         trials = load_trials(stage, args.trial_set, args.stage4_goals)[: args.trials]
-        env_kwargs = {}
+        env_kwargs: dict[str, Any] = {"wheel_acceleration": args.wheel_acceleration}
         if stage == 3 and args.rotation_rate is not None:
             env_kwargs["rotation_rate"] = args.rotation_rate
         results = run_trials(stage, "planner", trials, args.protocol, env_kwargs=env_kwargs)
@@ -235,6 +235,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ev.add_argument("--trial-set", choices=TRIAL_SETS, default="paper")
     ev.add_argument("--stage4-goals", choices=STAGE4_LISTS, default="dqn")
     ev.add_argument("--rotation-rate", type=float, default=None, help="stage 3 (rad/s)")
+    ev.add_argument("--wheel-acceleration", type=float, default=None, help="m/s^2 (TB3: 1)")
     ev.add_argument("--json", action="store_true", help="print per-trial results as JSON")
     fr = sub.add_parser("frames", help="write the docs frames of the planner in each stage")
     fr.add_argument("--out", default="docs/img")
