@@ -711,3 +711,16 @@ def test_trials_runner_supports_both_protocols_and_any_policy() -> None:
     assert summarize(mb)["success_rate"] == 0.0
     with pytest.raises(ValueError, match="protocol"):
         run_trials(1, straight, [trial], "gazebo")
+
+
+def test_a_new_generator_restarts_only_the_envs_it_resets() -> None:
+    # A restored RNG (a new generator object) must not rewrite the goals of episodes that
+    # are still running. Catches a restart applied to every env.
+    core = RoboNavCore(num_envs=2, stage=1)
+    core.reset_envs(np.ones(2, bool), np.random.default_rng(0), None)
+    core.goal[:] = [[1.2, 1.2], [-1.0, 1.0]]  # goals reached since, kept by each env
+    restored = np.random.default_rng(1)
+    core.reset_envs(np.array([True, False]), restored, None)
+    np.testing.assert_array_equal(core.goal, [[0.6, 0.0], [-1.0, 1.0]])
+    core.reset_envs(np.array([False, True]), restored, None)  # same stream: kept
+    np.testing.assert_array_equal(core.goal[1], [-1.0, 1.0])

@@ -239,12 +239,12 @@ class RoboNavCore(BatchedCore):
         self._spawn_scan: tuple[np.ndarray, float] | None = None
         self._queued = False  # some env may have pinned goals left in _goal_queue
         self._rng_seen: np.random.Generator | None = None
-        self._restart_goals()
+        self._restart_goals(slice(None))
 
-    def _restart_goals(self) -> None:
-        """Every env's goal history starts over: the first goal is ROBOTIS' (0.6, 0)."""
-        self.goal[:] = INIT_GOAL
-        self.goal_index[:] = 0 if self.stage == 4 else -1  # (0.6, 0) is list entry 0
+    def _restart_goals(self, idx: np.ndarray | slice) -> None:
+        """The goal history of envs `idx` starts over: the first goal is ROBOTIS' (0.6, 0)."""
+        self.goal[idx] = INIT_GOAL
+        self.goal_index[idx] = 0 if self.stage == 4 else -1  # (0.6, 0) is list entry 0
 
     # ------------------------------------------------------------------ obstacles
     def _motion_at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -356,14 +356,16 @@ class RoboNavCore(BatchedCore):
         current goal, as ROBOTIS retries it after a collision or time-out (its first goal is
         (0.6, 0)); with `"new"`, one drawn by the goal rules with the spawn as the last goal.
         A reset with a newly seeded generator (`reset(seed=...)`, a restored RNG) starts
-        every env's goal history over, so a seeded reset does not depend on the past.
+        the reset envs' goal history over, so a seeded reset does not depend on the past.
         """
         idx = np.nonzero(mask)[0]
         if len(idx) == 0:
             return
         if rng is not self._rng_seen:
+            # A new generator: a seeded reset (all envs) or a restored RNG. Only the envs
+            # reset now start over; running episodes keep their goals.
             self._rng_seen = rng
-            self._restart_goals()
+            self._restart_goals(idx)
         options = options or {}
         start = options.get("start", SPAWN[self.stage])
         self.x[idx], self.y[idx], self.yaw[idx] = (float(v) for v in start)

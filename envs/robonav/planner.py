@@ -37,8 +37,8 @@ class PlannerConfig:
     """move_base / DWA parameters: TurtleBot3 Burger values (env_specs.md B) unless noted."""
 
     resolution: float = 0.05
-    # Our collision is "centre within 0.13 m of a surface"; the Burger footprint's
-    # circumscribed radius is 0.148, so 0.15 keeps the centre out of the collision band.
+    # A collision is a beam below 0.13 m (ROBOTIS); the Burger footprint's circumscribed
+    # radius is 0.148, so 0.15 keeps the centre out of the collision band.
     robot_radius: float = 0.15
     inflation_radius: float = 1.0
     cost_scaling_factor: float = 3.0
