@@ -228,6 +228,62 @@ def test_foreign_file_is_refused(tmp_path):
         rlcore.load(text)
 
 
+@pytest.mark.parametrize(
+    "write",
+    [
+        lambda path: path.write_bytes(np.random.default_rng(0).bytes(4096)),
+        lambda path: path.write_bytes(pickle.dumps([1, 2, 3])),
+        lambda path: torch.save([1, 2, 3], path),
+        lambda path: zipfile.ZipFile(path, "w").close(),
+    ],
+    ids=["random-bytes", "plain-pickle", "torch-save-list", "empty-zip"],
+)
+def test_non_checkpoint_file_is_called_that(write, tmp_path):
+    """Bug caught: a file that is no checkpoint at all was reported as carrying code
+    ("objects other than tensors") or as a damaged checkpoint."""
+    path = tmp_path / "x.pt"
+    write(path)
+    with pytest.raises(CheckpointError, match=r"x\.pt: not an rlcore checkpoint") as err:
+        rlcore.load(path)
+    assert "other than tensors" not in str(err.value)
+    assert "truncated" not in str(err.value)
+
+
+def test_algorithms_register_by_name(tmp_path):
+    """Bug caught: loading by a hand-kept table of classes that a new algorithm (or a
+    renamed one) is missing from; two classes claiming one name."""
+    from rlcore.agent import Agent
+    from rlcore.off_policy import OffPolicyAgent
+
+    assert {n: Agent.registry[n] for n in ("DQN", "DDPG", "TD3", "REINFORCE")} == {
+        "DQN": DQN,
+        "DDPG": DDPG,
+        "TD3": TD3,
+        "REINFORCE": REINFORCE,
+    }
+    assert type(Agent.load(make(DQN).save(tmp_path / "d.pt"))) is DQN
+    pg = make(REINFORCE).save(tmp_path / "r.pt")
+    with pytest.raises(CheckpointError, match=r"r\.pt: unknown algorithm 'REINFORCE' for Off"):
+        OffPolicyAgent.load(pg)
+    with pytest.raises(TypeError, match="already registered"):
+        type("NotTD3", (DDPG,), {"algorithm": "TD3"})
+
+
+def test_state_dict_round_trip_in_memory():
+    """Bug caught: a subclass's own state (DQN's target-update count, the off-policy
+    round counter) left out of state_dict(), so a restored agent trains differently."""
+    agent = make(DQN, seed=3, target_update_interval=100)
+    agent.learn(300)
+    agent.learn(10_000, callback=lambda a: not a._get_stepper().at_episode_boundary)
+    twin = make(DQN, seed=3, target_update_interval=100)
+    twin.load_state_dict(agent.state_dict(include_buffer=True))
+    assert twin.state_dict()["meta"]["counters"] == agent.state_dict()["meta"]["counters"]
+    assert twin._target_updates == agent._target_updates > 0
+    agent.learn(200)
+    twin.learn(200)
+    assert torch.equal(weights(agent), weights(twin))
+
+
 class _Exploit:
     def __reduce__(self):
         return (os.system, (f"touch {os.environ['RLCORE_PWNED']}",))

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+import envs  # noqa: F401  (registers the rlcore/... ids, as any Gymnasium env package)
 from benchmarks.cartpole_check import CARTPOLE_DQN
 from experiments.sanity import CHAIN, maxbias_estimate
 from rlcore import DQN, evaluate

@@ -4,6 +4,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from envs import register_batched  # noqa: F401  (importing envs registers the rlcore/... ids)
 from rlcore import DQN, TD3
 
 

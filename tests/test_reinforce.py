@@ -5,7 +5,7 @@ import numpy as np
 import torch
 
 from benchmarks.cartpole_check import CARTPOLE_REINFORCE
-from envs.toy import analytic_policy_gradient
+from envs.toy import analytic_policy_gradient  # importing envs registers the rlcore/... ids
 from rlcore import REINFORCE, evaluate
 
 LOGITS = np.array([0.5, -0.2, 0.1, 0.0, 0.3], dtype=np.float32)

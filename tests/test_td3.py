@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+import envs  # noqa: F401  (registers the rlcore/... ids, as any Gymnasium env package)
 from experiments.sanity import DDPG_LQR, LQR, LinearPolicy
 from rlcore import DDPG, TD3, evaluate
 
