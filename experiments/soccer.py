@@ -1,0 +1,561 @@
+"""The REINFORCE soccer-robot navigation paper (PAPERS.md section 2): runs, metrics, figures.
+
+`python -m experiments.reproduce soccer` trains on `rlcore/SoccerNav-v0` (docs/soccer.md):
+
+- without obstacles (2-d state): the paper's REINFORCE (MLP 2-7-3, softmax, lr 0.02 and
+  0.01, batch 10 episodes, gamma 0.99, returns standardised per batch: the paper's
+  "baseline") and Double DQN on the same axes (Fig. 3), then test trajectories through
+  successive random targets (Fig. 4);
+- with obstacles (4-d state): 1-2 random obstacles, then fine-tuning with 3-5 (the paper's
+  curriculum), for the paper's 4-7-3 net, a larger REINFORCE net with a learned value
+  baseline (ours) and Double DQN; test scenes of 5 obstacles (Fig. 5).
+
+Every trained agent is tested on fresh random tasks with 0, 1, 3 and 5 obstacles (as its
+state allows): success rate (greedy and sampled actions), collisions, path length over the
+straight-line distance, and success against the initial |angle_t| (the paper's "huge arc"
+failures). Success per 100 tasks in training = non-overlapping blocks of 100 episodes.
+
+Budgets are environment steps (episodes vary in length). RLCORE_SOCCER_BUDGET=N|xF|full
+overrides them (experiments/common.py); RLCORE_SOCCER_EVAL=M tests M tasks per setting.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from envs.soccer import SoccerNavCore, draw_field
+from experiments import common
+from experiments.common import Variant
+from experiments.report import (
+    Comparison,
+    Report,
+    fmt,
+    new_figure,
+    plot_curves,
+    save_figure,
+    write_csv,
+)
+from experiments.runner import ReportContext, RunResult, RunSpec
+
+NAME = "soccer"
+TITLE = "REINFORCE soccer-robot navigation and obstacle avoidance (PAPERS.md section 2)"
+PAPER_BUDGET = "LR 0.02: ~30 min, LR 0.01: ~50 min of training (no steps or episodes given)"
+DEFAULT_SEEDS = 5
+
+ENV_ID = "rlcore/SoccerNav-v0"
+BLOCK = 100  # tasks per point of the success curve (the paper's "every 100 tasks")
+TEST_OBSTACLES = (0, 1, 3, 5)
+EVAL_TASKS = 300
+TARGET_FREE, TARGET_OBSTACLES = 0.99, 0.95  # ours (issue 12), with 0 and 3 obstacles
+
+PAPER_NET = dict(
+    hidden=(7,),
+    learning_rate=0.02,
+    batch_episodes=10,
+    gamma=0.99,
+    baseline="none",
+    normalize_returns=True,
+)
+LARGE_NET = dict(PAPER_NET, hidden=(64, 64), learning_rate=3e-3, baseline="value")
+DDQN = dict(
+    double=True,
+    hidden=(64, 64),
+    learning_rate=1e-3,
+    gamma=0.99,
+    buffer_size=100_000,
+    learning_starts=2_000,
+    batch_size=64,
+    train_freq=4,
+    target_update_interval=2_000,
+)
+CURRICULUM = {"n_obstacles": [1, 2]}
+FINETUNE = {"n_obstacles": [3, 5]}
+
+
+def _variant(label, algorithm, config, env_kwargs, budget, quick, task, num_envs):
+    return Variant(
+        label,
+        algorithm,
+        config,
+        env_kwargs,
+        budget=budget,
+        quick_budget=quick,
+        num_envs=num_envs,
+        params={"task": task},
+    )
+
+
+# Longest first (the pool starts runs in table order).
+VARIANTS: dict[str, Variant] = {
+    "ddqn-obstacles": _variant(
+        "Double DQN, obstacles", "DQN", DDQN, CURRICULUM, 120_000, 30_000, "obstacles", 4
+    ),
+    "reinforce-large-obstacles": _variant(
+        "REINFORCE 4-64-64-3 + value baseline, obstacles",
+        "REINFORCE",
+        LARGE_NET,
+        CURRICULUM,
+        300_000,
+        60_000,
+        "obstacles",
+        10,
+    ),
+    "reinforce-obstacles": _variant(
+        "REINFORCE 4-7-3 (paper), obstacles",
+        "REINFORCE",
+        PAPER_NET,
+        CURRICULUM,
+        300_000,
+        60_000,
+        "obstacles",
+        10,
+    ),
+    "reinforce-lr0.02": _variant(
+        "REINFORCE 2-7-3, lr 0.02 (paper)",
+        "REINFORCE",
+        PAPER_NET,
+        {},
+        250_000,
+        60_000,
+        "free",
+        10,
+    ),
+    "reinforce-lr0.01": _variant(
+        "REINFORCE 2-7-3, lr 0.01 (paper)",
+        "REINFORCE",
+        dict(PAPER_NET, learning_rate=0.01),
+        {},
+        250_000,
+        60_000,
+        "free",
+        10,
+    ),
+    "ddqn-free": _variant("Double DQN 2-64-64-3", "DQN", DDQN, {}, 60_000, 20_000, "free", 4),
+}
+
+
+def runs(quick: bool, seeds: int) -> list[RunSpec]:
+    """Every (variant, seed) run; RLCORE_SOCCER_BUDGET overrides the budgets."""
+    return common.run_specs(VARIANTS, paper=NAME, quick=quick, seeds=seeds, env_id=ENV_ID)
+
+
+def _config(spec: RunSpec) -> dict[str, Any]:
+    """The spec's config, with DQN's exploration schedule over the first half of the run."""
+    config = dict(spec.config)
+    if spec.algorithm == "DQN":
+        config["exploration_schedule"] = ((0, 1.0), (max(spec.budget // 2, 1), 0.05))
+        config["learning_starts"] = min(config["learning_starts"], max(spec.budget // 10, 1))
+    return config
+
+
+def success_blocks(episodes: Sequence[Mapping[str, Any]], block: int = BLOCK) -> list[float]:
+    """Success rate of each full block of `block` consecutive training episodes."""
+    success = np.array([bool(e.get("is_success", False)) for e in episodes], dtype=float)
+    n = len(success) // block
+    return success[: n * block].reshape(n, block).mean(axis=1).tolist()
+
+
+def evaluate_tasks(
+    act, n_obstacles: int, with_obstacles: bool, n_tasks: int, seed: int, num_envs: int = 50
+) -> dict[str, Any]:
+    """`n_tasks` fresh random tasks (each of `num_envs` envs plays an equal share, so short
+    episodes are not over-represented): outcome rates, path length / straight line on
+    successes, and success against the initial |angle_t|."""
+    from envs.soccer import make_vector_env
+
+    venv = make_vector_env(
+        num_envs=num_envs, n_obstacles=n_obstacles, obs_with_obstacles=with_obstacles
+    )
+    obs, _ = venv.reset(seed=seed)
+    quota = np.full(num_envs, n_tasks // num_envs) + (np.arange(num_envs) < n_tasks % num_envs)
+    done = np.zeros(num_envs, dtype=int)
+    start_angle = np.abs(obs[:, 1]).astype(float)
+    rows: list[tuple[str, float, float]] = []  # (outcome, |angle_t| at start, path ratio)
+    while (done < quota).any():
+        obs, _, terminated, truncated, info = venv.step(act(obs))
+        for i in np.flatnonzero(terminated | truncated):
+            if done[i] < quota[i]:
+                outcome = (
+                    "success"
+                    if info["is_success"][i]
+                    else "collision"
+                    if info["collision"][i]
+                    else "wall"
+                    if info["out_of_bounds"][i]
+                    else "timeout"
+                )
+                ratio = info["path_length"][i] / max(info["straight_line"][i], 1e-9)
+                rows.append((outcome, start_angle[i], ratio))
+                done[i] += 1
+            start_angle[i] = abs(float(obs[i, 1]))
+    outcomes = np.array([r[0] for r in rows])
+    angles = np.array([r[1] for r in rows])
+    ratios = np.array([r[2] for r in rows])
+    ok = outcomes == "success"
+    wide = angles >= np.pi / 2
+    return {
+        "success": float(ok.mean()),
+        "collision": float((outcomes == "collision").mean()),
+        "wall": float((outcomes == "wall").mean()),
+        "timeout": float((outcomes == "timeout").mean()),
+        "path_ratio": float(np.median(ratios[ok])) if ok.any() else None,
+        "success_narrow_start": float(ok[~wide].mean()) if (~wide).any() else None,
+        "success_wide_start": float(ok[wide].mean()) if wide.any() else None,
+        "tasks": len(rows),
+    }
+
+
+def successive_targets(act, with_obstacles: bool, n_targets: int = 10, seed: int = 0) -> dict:
+    """Fig. 4: one robot driven through `n_targets` successive random targets (no time
+    limit per target beyond 300 steps); its trail, the targets and which were reached."""
+    rng = np.random.default_rng(seed)
+    core = SoccerNavCore(1, obs_with_obstacles=with_obstacles, max_episode_steps=None)
+    core.reset_envs(np.ones(1, dtype=bool), rng, None)
+    trail, targets, reached = [core.pos[0].tolist()], [], []
+    for _ in range(n_targets):
+        goal = rng.uniform((-4.5, -3.0), (4.5, 3.0))
+        while np.hypot(*(goal - core.pos[0])) < 1.0:
+            goal = rng.uniform((-4.5, -3.0), (4.5, 3.0))
+        core.set_goal(0, goal)
+        targets.append(goal.tolist())
+        outcome = "timeout"
+        for _ in range(300):
+            _, terminated, info = core.step(np.asarray(act(core.observe())).reshape(1), rng)
+            trail.append(core.pos[0].tolist())
+            if terminated[0]:
+                outcome = "success" if info["is_success"][0] else "failure"
+                break
+        reached.append(outcome == "success")
+        if outcome == "failure":  # restart from a random pose, as the viewer does
+            core.reset_envs(np.ones(1, dtype=bool), rng, {"goal": goal})
+    return {"trail": trail, "targets": targets, "reached": reached}
+
+
+def obstacle_scenes(act, n_scenes: int = 2, starts: int = 6, seed: int = 0) -> list[dict]:
+    """Fig. 5: scenes of 5 obstacles near a target, several random starts each; every
+    trail with its outcome."""
+    rng = np.random.default_rng(seed)
+    scenes = []
+    for _ in range(n_scenes):
+        layout = SoccerNavCore(1, n_obstacles=5)
+        layout.reset_envs(np.ones(1, dtype=bool), rng, None)
+        goal, obstacles = layout.goal[0], layout.obstacles(0)
+        core = SoccerNavCore(starts, n_obstacles=5)
+        start = np.zeros((starts, 3))
+        for i in range(starts):
+            while True:
+                xy = rng.uniform((-4.5, -3.0), (4.5, 3.0))
+                if np.hypot(*(xy - goal)) > 2.0 and np.all(
+                    np.hypot(*(obstacles - xy).T) > core.obstacle_clearance
+                ):
+                    break
+            start[i] = [*xy, rng.uniform(-np.pi, np.pi)]
+        core.reset_envs(
+            np.ones(starts, dtype=bool), rng, {"start": start, "goal": goal, "obstacles": obstacles}
+        )
+        outcome = np.array(["timeout"] * starts, dtype=object)
+        live = np.ones(starts, dtype=bool)
+        trails = [[core.pos[i].tolist()] for i in range(starts)]
+        for _ in range(300):
+            was_live, before = live.copy(), core.pos.copy()
+            _, terminated, info = core.step(np.asarray(act(core.observe())), rng)
+            core.pos[~was_live] = before[~was_live]  # finished robots stay where they ended
+            for i in np.flatnonzero(was_live):
+                trails[i].append(core.pos[i].tolist())
+                if terminated[i]:
+                    live[i] = False
+                    outcome[i] = (
+                        "success"
+                        if info["is_success"][i]
+                        else "collision"
+                        if info["collision"][i]
+                        else "wall"
+                    )
+            if not live.any():
+                break
+        scenes.append(
+            {
+                "goal": goal.tolist(),
+                "obstacles": obstacles.tolist(),
+                "trails": trails,
+                "outcomes": outcome.tolist(),
+            }
+        )
+    return scenes
+
+
+def execute(spec: RunSpec, run_dir: Path) -> dict:
+    """Train (obstacle variants: half the budget with 1-2 obstacles, half with 3-5), then
+    test on fresh tasks; seed 0 also records the Fig. 4 / Fig. 5 trajectories."""
+    num_envs = int(spec.params.get("num_envs", 1))
+    obstacles = spec.params["task"] == "obstacles"
+    config = _config(spec)
+    train_spec = RunSpec(
+        spec.run_id,
+        spec.algorithm,
+        spec.env_id,
+        spec.seed,
+        spec.budget // 2 if obstacles else spec.budget,
+        config=config,
+        env_kwargs=spec.env_kwargs,
+        params=spec.params,
+    )
+    start = time.perf_counter()
+    agent, _ = common.train_agent(train_spec, None if obstacles else run_dir)
+    if obstacles:
+        agent.set_env(common.make_env(spec.env_id, FINETUNE, num_envs))
+        agent.learn(spec.budget - spec.budget // 2)
+        agent.save(run_dir / "agent.pt")
+        write_csv(run_dir / "episodes.csv", agent.episodes)
+    train_time = time.perf_counter() - start
+    with_obstacles = agent.observation_space.shape == (4,)
+    n_eval = int(os.environ.get("RLCORE_SOCCER_EVAL", EVAL_TASKS))
+    tests: dict[str, dict] = {}
+    for k in TEST_OBSTACLES if with_obstacles else (0,):
+        for mode, deterministic in (("greedy", True), ("sampled", False)):
+
+            def act(obs, deterministic=deterministic):
+                return agent.act(obs, deterministic=deterministic)
+
+            tests[f"{k}-{mode}"] = evaluate_tasks(
+                act, k, with_obstacles, n_eval, seed=10_000 + spec.seed
+            )
+    out = {
+        "success_blocks": success_blocks(agent.episodes),
+        "episodes": len(agent.episodes),
+        "timesteps": int(agent.num_timesteps),
+        "budget_used": int(agent.num_timesteps),
+        "train_time_s": train_time,
+        "steps_per_s": agent.num_timesteps / max(train_time, 1e-9),
+        "tests": tests,
+    }
+    if spec.seed == 0:
+
+        def greedy(obs):
+            return agent.act(obs, deterministic=True)
+
+        out["fig4"] = successive_targets(greedy, with_obstacles)
+        if with_obstacles:
+            out["fig5"] = obstacle_scenes(greedy)
+    return out
+
+
+# --------------------------------------------------------------------------- report
+
+
+def _trail_figure(path: Path, fig4: dict, title: str) -> Path:
+    fig, ax = new_figure(figsize=(7.0, 5.0))
+    draw_field(ax)
+    trail = np.asarray(fig4["trail"])
+    ax.plot(trail[:, 0], trail[:, 1], color="#1f4e9c", lw=1.2)
+    for i, ((x, y), ok) in enumerate(zip(fig4["targets"], fig4["reached"], strict=True)):
+        ax.plot(x, y, marker="*", ms=13, color="#ffd400" if ok else "#ff7f0e", mec="k")
+        ax.annotate(str(i + 1), (x, y), xytext=(5, 5), textcoords="offset points", color="w")
+    ax.set_title(title, fontsize=9)
+    return save_figure(fig, path)
+
+
+def _scene_figure(path: Path, scenes: list[dict], title: str) -> Path:
+    fig, axes = new_figure(1, len(scenes), figsize=(6.0 * len(scenes), 4.6))
+    colours = {
+        "success": "#1f4e9c",
+        "collision": "#d62728",
+        "wall": "#9467bd",
+        "timeout": "#ff7f0e",
+    }
+    for ax, scene, letter in zip(np.atleast_1d(axes), scenes, "ab", strict=False):
+        draw_field(ax)
+        for ox, oy in scene["obstacles"]:
+            ax.add_patch(_circle((ox, oy), 0.09, "#d62728"))
+        for trail, outcome in zip(scene["trails"], scene["outcomes"], strict=True):
+            t = np.asarray(trail)
+            ax.plot(t[:, 0], t[:, 1], color=colours[outcome], lw=1.2)
+            ax.plot(t[0, 0], t[0, 1], "o", ms=4, color=colours[outcome])
+        gx, gy = scene["goal"]
+        ax.plot(gx, gy, marker="*", ms=14, color="#ffd400", mec="k")
+        counts = {o: scene["outcomes"].count(o) for o in dict.fromkeys(scene["outcomes"])}
+        ax.set_title(f"({letter}) " + ", ".join(f"{n} {o}" for o, n in counts.items()), fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path)
+
+
+def _circle(xy, r, colour):
+    from matplotlib.patches import Circle
+
+    return Circle(xy, r, fc=colour, ec="k", zorder=4)
+
+
+def _per_seed(rs: Sequence[RunResult], key: str, field: str) -> list[float]:
+    values = [r.metrics["tests"].get(key, {}).get(field) for r in rs]
+    return [float(v) for v in values if v is not None]
+
+
+def _first_block(blocks: Sequence[float], level: float) -> float:
+    """Episodes until the first block of 100 with success >= level (nan: never)."""
+    for i, s in enumerate(blocks):
+        if s >= level:
+            return float((i + 1) * BLOCK)
+    return float("nan")
+
+
+def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> None:
+    """Fig. 3-5, the test tables and the claims, ours beside the paper's."""
+    groups = common.group_by_variant(results, VARIANTS)
+    doc = Report(out_dir, context, results)
+    lines = []
+
+    free = {k: v for k, v in groups.items() if VARIANTS[k].params["task"] == "free"}
+    curves = {
+        VARIANTS[k].label: [r.metrics["success_blocks"] for r in rs]
+        for k, rs in free.items()
+        if all(r.metrics["success_blocks"] for r in rs)
+    }
+    path = None
+    if curves:
+        longest = max(len(c) for cs in curves.values() for c in cs)
+        path = plot_curves(
+            out_dir / "figures" / "fig3_success.png",
+            curves,
+            x=(np.arange(longest) + 1) * BLOCK,
+            xlabel="training tasks (episodes)",
+            ylabel=f"success rate per {BLOCK} tasks",
+            title="Fig. 3: no obstacles (mean over seeds, 95% band; cut to the shortest run)",
+            hlines={f"target {TARGET_FREE:.0%}": TARGET_FREE},
+        )
+    doc.section(
+        "Fig. 3: success per 100 training tasks, no obstacles",
+        "Mean over seeds with a 95% bootstrap band. The paper trained lr 0.02 for ~30 min and "
+        "lr 0.01 for ~50 min and says DQN 'converged with a slow speed and often to local "
+        "minima'.",
+    )
+    if path is not None:
+        doc.figure(path, "success rate per block of 100 training episodes")
+    rows = []
+    for key, rs in free.items():
+        for level in (0.9, 0.97):
+            firsts = [_first_block(r.metrics["success_blocks"], level) for r in rs]
+            reached = [f for f in firsts if np.isfinite(f)]
+            rows.append(
+                [
+                    VARIANTS[key].label,
+                    f">= {level:.0%}",
+                    f"{len(reached)}/{len(rs)}",
+                    fmt(float(np.median(reached))) if reached else "-",
+                ]
+            )
+    if rows:
+        doc.table(
+            "fig3_speed",
+            ["variant", "block success", "seeds reaching it", "median episodes to first reach"],
+            rows,
+            caption="training speed: episodes until a block of 100 first reaches the level",
+        )
+
+    doc.section(
+        "Test success on fresh random tasks",
+        "Greedy: the most probable action; sampled: actions drawn from the policy "
+        "(epsilon-free for DQN, so greedy and sampled coincide there). Path ratio: median "
+        "path length over the start-target distance, on successes.",
+    )
+    header = ["variant", "obstacles", "success greedy", "success sampled", "collision",
+              "wall", "timeout", "path ratio", "seeds"]  # fmt: skip
+    rows = []
+    for key, rs in groups.items():
+        tested = sorted({int(t.split("-")[0]) for r in rs for t in r.metrics["tests"]})
+        for k in tested:
+            g = f"{k}-greedy"
+            rows.append(
+                [
+                    VARIANTS[key].label,
+                    k,
+                    fmt(np.mean(_per_seed(rs, g, "success"))),
+                    fmt(np.mean(_per_seed(rs, f"{k}-sampled", "success"))),
+                    fmt(np.mean(_per_seed(rs, g, "collision"))),
+                    fmt(np.mean(_per_seed(rs, g, "wall"))),
+                    fmt(np.mean(_per_seed(rs, g, "timeout"))),
+                    fmt(
+                        np.mean(_per_seed(rs, g, "path_ratio"))
+                        if _per_seed(rs, g, "path_ratio")
+                        else None
+                    ),
+                    len(rs),
+                ]
+            )
+    doc.table("test_success", header, rows, caption="means over seeds")
+
+    comparisons = []
+    for key, rs in groups.items():
+        label = VARIANTS[key].label
+        if VARIANTS[key].params["task"] == "free":
+            comparisons.append(
+                Comparison(
+                    f"{label}: success, no obstacles",
+                    _per_seed(rs, "0-greedy", "success"),
+                    paper="'always reaches'",
+                    note=f"target >= {TARGET_FREE:.0%}",
+                )
+            )
+        else:
+            comparisons.append(
+                Comparison(
+                    f"{label}: success, 3 obstacles",
+                    _per_seed(rs, "3-greedy", "success"),
+                    paper="'possible to hit an obstacle sometimes'",
+                    note=f"target >= {TARGET_OBSTACLES:.0%}",
+                )
+            )
+    if comparisons:
+        doc.comparison("targets", comparisons, caption="greedy actions, per seed")
+        for c in comparisons:
+            lines.append(f"{c.quantity}: {np.mean(c.ours):.3f} ({c.note})")
+
+    arc = []
+    for key, rs in groups.items():
+        if VARIANTS[key].params["task"] != "obstacles":
+            continue
+        narrow = _per_seed(rs, "3-greedy", "success_narrow_start")
+        wide = _per_seed(rs, "3-greedy", "success_wide_start")
+        arc.append(Comparison(f"{VARIANTS[key].label}: |angle_t| < 90 deg at start", narrow))
+        arc.append(Comparison(f"{VARIANTS[key].label}: |angle_t| >= 90 deg at start", wide))
+    if arc:
+        doc.section(
+            "Large initial arcs (Fig. 5(d)): success with 3 obstacles by initial |angle_t|",
+            "The paper: 'if the robot needs to take a huge arc to reach the target, then it is "
+            "more likely to fail'.",
+        )
+        doc.comparison("arc", arc)
+
+    for key, rs in groups.items():
+        first = next((r for r in rs if r.spec.seed == 0 and "fig4" in r.metrics), None)
+        if first is None:
+            continue
+        label = VARIANTS[key].label
+        if VARIANTS[key].params["task"] == "free" or key == "reinforce-obstacles":
+            f4 = first.metrics["fig4"]
+            p = _trail_figure(
+                out_dir / "figures" / f"fig4_{key}.png",
+                f4,
+                f"{label}, seed 0: {sum(f4['reached'])}/{len(f4['reached'])} targets reached",
+            )
+            doc.section(f"Fig. 4: successive random targets, {label}")
+            doc.figure(p, "one trail through successive random targets (orange: missed)")
+        if "fig5" in first.metrics:
+            p = _scene_figure(
+                out_dir / "figures" / f"fig5_{key}.png",
+                first.metrics["fig5"],
+                f"{label}, seed 0: 5 obstacles",
+            )
+            doc.section(f"Fig. 5: obstacle scenes, {label}")
+            doc.figure(p, "blue: success, red: collision, purple: wall, orange: time-out")
+
+    header, rows = common.budget_table(groups, VARIANTS)
+    doc.section("Budgets and training speed")
+    doc.table("budgets", header, rows)
+    doc.write()
+    print("\n".join(["", "soccer:", *lines]))

@@ -1,0 +1,89 @@
+"""experiments/soccer.py: success blocks, task evaluation, Fig. 4/5 drivers, a tiny run."""
+
+import numpy as np
+import pytest
+
+from envs.soccer import FORWARD, greedy_action
+from experiments import soccer
+from experiments.runner import RunSpec, run_paper
+
+
+def greedy_batch(obs):
+    return np.array([greedy_action(o) for o in np.atleast_2d(obs)])
+
+
+def test_success_blocks_are_non_overlapping_hundreds():
+    """Blocks of 100 consecutive episodes; the incomplete tail block is dropped."""
+    episodes = [{"is_success": i % 100 < 30} for i in range(250)]
+    assert soccer.success_blocks(episodes) == [0.3, 0.3]
+
+
+def test_evaluate_tasks_counts_every_task_once():
+    """The greedy controller, 120 tasks over 50 envs: every task counted, outcome rates sum
+    to 1, and success with no obstacles is high (the controller reaches ~99%)."""
+    out = soccer.evaluate_tasks(greedy_batch, 0, False, 120, seed=0)
+    assert out["tasks"] == 120
+    total = out["success"] + out["collision"] + out["wall"] + out["timeout"]
+    assert total == pytest.approx(1.0)
+    assert out["success"] >= 0.9 and out["path_ratio"] >= 1.0
+
+
+def test_evaluate_tasks_sees_collisions_of_a_blind_policy():
+    """Always forward with 5 obstacles on the start-target line, random headings: most runs
+    end at a wall, some in an obstacle, and both must be classified as such."""
+    out = soccer.evaluate_tasks(lambda o: np.full(len(o), FORWARD), 5, True, 100, seed=0)
+    assert out["collision"] > 0.05 and out["wall"] > 0.5, out
+
+
+def test_successive_targets_and_scenes_record_trails():
+    """Fig. 4: the greedy controller reaches its 5 successive targets along one trail;
+    Fig. 5: every start has a trail and an outcome, and a finished robot does not move."""
+    f4 = soccer.successive_targets(lambda o: greedy_action(o[0]), False, n_targets=5)
+    assert len(f4["targets"]) == 5 and all(f4["reached"])
+    assert len(f4["trail"]) > 5
+    scenes = soccer.obstacle_scenes(greedy_batch, n_scenes=1, starts=4)
+    (scene,) = scenes
+    assert len(scene["trails"]) == 4 and len(scene["obstacles"]) == 5
+    assert set(scene["outcomes"]) <= {"success", "collision", "wall", "timeout"}
+    for trail, outcome in zip(scene["trails"], scene["outcomes"], strict=True):
+        if outcome == "success":
+            assert np.hypot(*(np.array(trail[-1]) - scene["goal"])) <= 0.1 + 1e-9
+
+
+def test_short_reinforce_training_improves_success(tmp_path):
+    """The paper's REINFORCE (2-7-3, lr 0.02) for 40,000 steps: the last block of 100
+    training tasks succeeds more often than the first (shaped default reward)."""
+    v = soccer.VARIANTS["reinforce-lr0.02"]
+    spec = RunSpec(
+        "probe", "REINFORCE", soccer.ENV_ID, 0, 40_000, config=v.config,
+        params={"variant": "reinforce-lr0.02", "task": "free", "num_envs": 10},
+    )  # fmt: skip
+    from experiments import common
+
+    agent, _ = common.train_agent(spec, None)
+    blocks = soccer.success_blocks(agent.episodes)
+    assert len(blocks) >= 3
+    assert blocks[-1] > blocks[0] + 0.2, blocks
+
+
+def test_tiny_run_writes_report_and_figures(tmp_path, monkeypatch):
+    monkeypatch.setenv("RLCORE_SOCCER_BUDGET", "1500")
+    monkeypatch.setenv("RLCORE_SOCCER_EVAL", "10")
+    monkeypatch.setattr(soccer, "TEST_OBSTACLES", (0, 3))
+    summary = run_paper("soccer", out_dir=tmp_path, quick=True, workers=1, progress=False)
+    assert summary.ok, summary.failed
+    text = (tmp_path / "soccer" / "report.md").read_text()
+    for heading in ("Test success", "Fig. 4", "Fig. 5", "Budgets"):
+        assert heading in text
+    figures = {p.name for p in (tmp_path / "soccer" / "figures").iterdir()}
+    assert "fig4_reinforce-lr0.02.png" in figures and "fig5_reinforce-obstacles.png" in figures
+
+
+def test_default_budgets_and_seeds(monkeypatch):
+    """5 seeds per configuration by default; obstacle variants train with 1-2 obstacles."""
+    monkeypatch.delenv("RLCORE_SOCCER_BUDGET", raising=False)
+    specs = soccer.runs(quick=False, seeds=soccer.DEFAULT_SEEDS)
+    assert len(specs) == 5 * len(soccer.VARIANTS)
+    for s in specs:
+        expected = [1, 2] if s.params["task"] == "obstacles" else None
+        assert s.env_kwargs.get("n_obstacles") == expected, s.run_id
