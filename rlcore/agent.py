@@ -428,6 +428,10 @@ class Agent:
             agent.load_state_dict({"meta": meta, "tensors": tensors})
         except ValueError as err:
             raise CheckpointError(f"{path}: {err}") from None
+        except KeyError as err:
+            raise CheckpointError(
+                f"{path}: the checkpoint has no {err} entry (written by another rlcore?)"
+            ) from None
         return agent
 
     def __repr__(self) -> str:
