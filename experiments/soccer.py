@@ -10,8 +10,8 @@
   curriculum), for the paper's 4-7-3 net, a larger REINFORCE net with a learned value
   baseline (ours) and Double DQN; test scenes of 5 obstacles (Fig. 5).
 
-Every trained agent is tested on fresh random tasks with 0, 1, 3 and 5 obstacles (as its
-state allows): success rate (greedy and sampled actions), collisions, path length over the
+Every trained agent is tested on fresh random tasks, without obstacles (2-d state) or with
+1, 3 and 5 (4-d state): success rate (greedy and sampled actions), collisions, path length over the
 straight-line distance, and success against the initial |angle_t| (the paper's "huge arc"
 failures). Success per 100 tasks in training = non-overlapping blocks of 100 episodes.
 
@@ -50,7 +50,7 @@ DEFAULT_SEEDS = 5
 
 ENV_ID = "rlcore/SoccerNav-v0"
 BLOCK = 100  # tasks per point of the success curve (the paper's "every 100 tasks")
-TEST_OBSTACLES = (0, 1, 3, 5)
+TEST_OBSTACLES = (1, 3, 5)  # for the 4-d agents; the 2-d ones are tested with none
 EVAL_TASKS = 300
 TARGET_FREE, TARGET_OBSTACLES = 0.99, 0.95  # ours (issue 12), with 0 and 3 obstacles
 
@@ -459,9 +459,11 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
 
     doc.section(
         "Test success on fresh random tasks",
-        "Greedy: the most probable action; sampled: actions drawn from the policy "
-        "(epsilon-free for DQN, so greedy and sampled coincide there). Path ratio: median "
-        "path length over the start-target distance, on successes.",
+        "Greedy: the most probable action (DQN: the argmax of Q); sampled: actions drawn "
+        "from the policy (DQN: epsilon-greedy at the final epsilon, 0.05). Agents with the "
+        "2-d state are tested without obstacles, agents with the 4-d state with 1, 3 and 5 "
+        "(as trained: the no-obstacle 4-d state, dist_o = 12.77 m, is one they never saw). "
+        "Path ratio: median path length over the start-target distance, on successes.",
     )
     header = ["variant", "obstacles", "success greedy", "success sampled", "collision",
               "wall", "timeout", "path ratio", "seeds"]  # fmt: skip

@@ -69,7 +69,7 @@ def test_short_reinforce_training_improves_success(tmp_path):
 def test_tiny_run_writes_report_and_figures(tmp_path, monkeypatch):
     monkeypatch.setenv("RLCORE_SOCCER_BUDGET", "1500")
     monkeypatch.setenv("RLCORE_SOCCER_EVAL", "10")
-    monkeypatch.setattr(soccer, "TEST_OBSTACLES", (0, 3))
+    monkeypatch.setattr(soccer, "TEST_OBSTACLES", (3,))
     summary = run_paper("soccer", out_dir=tmp_path, quick=True, workers=1, progress=False)
     assert summary.ok, summary.failed
     text = (tmp_path / "soccer" / "report.md").read_text()
