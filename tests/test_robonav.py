@@ -331,7 +331,7 @@ def test_rotating_cross_is_seen_by_the_lidar() -> None:
 
 
 def robotis_yaw_reward(heading: float, action: int) -> float:
-    """The original ROBOTIS setReward yaw term (env_specs A.3), written as in its source."""
+    """The original ROBOTIS setReward yaw term (environment_stage_*.py), written as there."""
     angle = -math.pi / 4 + heading + (math.pi / 8 * action) + math.pi / 2
     return 1 - 4 * math.fabs(0.5 - math.modf(0.25 + 0.5 * angle % (2 * math.pi) / math.pi)[0])
 
@@ -349,7 +349,8 @@ def test_reward_matches_robotis_formula(action: int) -> None:
 
 
 def robonav_ddpg_yaw_reward(heading: float, a: float) -> float:
-    """RoboNav's DDPG yaw term (env_specs C): the ROBOTIS wave at -pi/4 + heading - pi/4 (a - 1) + pi/2."""
+    """RoboNav's DDPG yaw term (turtlebot3_ddpg environment.py): the ROBOTIS wave at
+    -pi/4 + heading - pi/4 (a - 1) + pi/2."""
     angle = -math.pi / 4 + heading - (math.pi / 4) * (a - 1) + math.pi / 2
     return 1 - 4 * math.fabs(0.5 - math.modf(0.25 + 0.5 * angle % (2 * math.pi) / math.pi)[0])
 

@@ -483,7 +483,7 @@ class RoboNavCore(BatchedCore):
         self._update_goal_polar(slice(None))
         heading, dist = self.heading, self.distance
         # ROBOTIS reward: triangle-wave yaw term (heading after the commanded turn) times
-        # 2 ** (D_current / D_goal_at_spawn); env_specs A.3.
+        # 2 ** (D_current / D_goal_at_spawn); environment_stage_*.py::setReward.
         yaw_reward = 1.0 - 2.0 * np.abs(wrap_angle(heading - self._yaw_gain * w)) / np.pi
         reward = 5.0 * yaw_reward * np.exp2(dist / self.goal_distance)
         if self.stage == 4:

@@ -1,6 +1,7 @@
 """RoboNav arenas (walls as segments, obstacles as circles) and the vectorised LiDAR geometry.
 
-Numbers come from the ROBOTIS ROS 1 worlds (env_specs.md A.6): stages 1-3 are a 4 m square
+Numbers come from the ROBOTIS ROS 1 worlds (`ROBOTIS-GIT/turtlebot3_simulations` 5172a8e,
+`turtlebot3_gazebo/models/turtlebot3_square`, `turtlebot3_plaza`): stages 1-3 are a 4 m square
 with free interior [-1.85, 1.85]^2, stage 4 the 5 m "plaza" maze with 8 inner 1 x 0.15 m walls.
 Every wall is a box; its edges are the segments the LiDAR sees.
 """

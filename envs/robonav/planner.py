@@ -1,9 +1,10 @@
 """A move_base-like classical baseline for RoboNav: navfn-style global path + DWA local planner.
 
-What it may see, as move_base does on a TurtleBot3 (env_specs.md B): the static map (walls
+What it may see, as move_base does on a TurtleBot3 (`ROBOTIS-GIT/turtlebot3` noetic 4ae959e,
+`turtlebot3_navigation`; `ros-planning/navigation` noetic-devel 9ad6441): the static map (walls
 and static cylinders, as a SLAM map would hold them), the robot pose (AMCL), the goal, and
 the current LiDAR scan. It does not see the moving cylinders except through the LiDAR and
-never their future motion, which is why it struggles in stage 3 (PAPERS.md section 3).
+never their future motion, which is why it struggles in stage 3, as RoboNav's move_base did.
 
 Pipeline per control step (5 Hz = one env step, `planner_frequency` 5 Hz):
 1. costmap: distance field of the static map plus the LiDAR hits not explained by it,
@@ -34,7 +35,7 @@ LETHAL = 253.0
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """move_base / DWA parameters: TurtleBot3 Burger values (env_specs.md B) unless noted."""
+    """move_base / DWA parameters: the TB3 Burger's `turtlebot3_navigation/param` unless noted."""
 
     resolution: float = 0.05
     # A collision is a beam below 0.13 m (ROBOTIS); the Burger footprint's circumscribed
