@@ -32,5 +32,9 @@ def register_all() -> None:
 
     soccer.register("rlcore/SoccerNav-v0")  # its own Env subclass adds the "human" render mode
 
+    from envs import obstacle
+
+    register_batched("rlcore/DynamicObstacle-v0", obstacle.DynamicObstacleCore)
+
 
 register_all()
