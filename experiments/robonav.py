@@ -53,6 +53,18 @@ CURVE_TRIALS = 10  # random trials (their own seed) for the success curve during
 CURVE_POINTS = 10  # evaluations per training run
 CURVE_SEED = 7  # not the random set's seed: the curve does not peek at the test trials
 FIGURE_TRIAL = 0  # the paper trial drawn in Figures 7-9
+# Stage 3: the rate of the rotating cross. ROBOTIS' moving_obstacle node commands 0.5 rad/s
+# every ~0.1 s to a model that friction slows between calls; on the paper trials our
+# planner matches the paper's move_base success (2/10) at 0.2 rad/s (0.5: 0/10, 0.3: 1/10,
+# 0.1: 8/10; docs/robonav.md), so the reproduction runs stage 3 at 0.2 (the env's default
+# stays the commanded 0.5).
+STAGE3_ROTATION_RATE = 0.2
+# Stage 4's paper trials index a 13-point list, and RoboNav's DQN and DDPG codes hold two
+# different lists; the planner reproduces Table V's move_base path length on the DDPG
+# test-mode list (7.86 m vs 7.73; on the DQN list, 11.31), so that is ours ("dqn" offers
+# the other through RLCORE_ROBONAV_STAGE4_GOALS).
+STAGE4_GOALS_ENV = "RLCORE_ROBONAV_STAGE4_GOALS"
+STAGE4_GOALS = "ddpg_test"
 METHODS = ("dqn", "ddpg", "td3", "td3_stack", "move_base")
 METHOD_LABEL = {
     "dqn": "DQN",
@@ -126,12 +138,13 @@ FULL_BUDGET = {1: 300_000, 2: 300_000, 3: 1_000_000, 4: 1_000_000}
 def _variant(stage: int, method: str) -> Variant:
     env_id = f"rlcore/RoboNav-Stage{stage}-v0"
     params = {"stage": stage, "method": method}
+    scene = {"rotation_rate": STAGE3_ROTATION_RATE} if stage == 3 else {}
     if method == "move_base":
         return Variant(
             f"Move_Base (planner), stage {stage}",
             "planner",
             env_id=env_id,
-            env_kwargs={"action_type": "twist"},
+            env_kwargs={"action_type": "twist", **scene},
             max_seeds=1,
             params=params,
         )
@@ -141,7 +154,7 @@ def _variant(stage: int, method: str) -> Variant:
         "td3": ("TD3", TD3_CONFIG, "continuous"),
         "td3_stack": ("TD3", TD3_CONFIG, "continuous"),
     }[method]
-    env_kwargs: dict[str, Any] = {"action_type": action_type}
+    env_kwargs: dict[str, Any] = {"action_type": action_type, **scene}
     if method == "td3_stack":
         env_kwargs["frame_stack"] = 3
     paper = "1e5-1e6 steps, 1 run" if method in ("dqn", "ddpg") else "(not in the paper)"
@@ -194,7 +207,11 @@ def runs(quick: bool, seeds: int) -> list[RunSpec]:
     """Every (stage, method, seed) run; the planner runs once per stage (it has no seed)."""
     stages = selected_stages()
     table = {k: v for k, v in VARIANTS.items() if v.params["stage"] in stages}
-    return run_specs(table, paper=NAME, quick=quick, seeds=seeds, params={"quick": bool(quick)})
+    stage4 = os.environ.get(STAGE4_GOALS_ENV, "").strip() or STAGE4_GOALS
+    if stage4 not in ("dqn", "ddpg_test"):
+        raise ValueError(f"{STAGE4_GOALS_ENV}={stage4!r}: expected 'dqn' or 'ddpg_test'")
+    params = {"quick": bool(quick), "stage4_goals": stage4}
+    return run_specs(table, paper=NAME, quick=quick, seeds=seeds, params=params)
 
 
 # --------------------------------------------------------------------------- training side
@@ -313,7 +330,7 @@ def evaluate_method(
     protocol: str,
     n_paper: int | None = None,
     n_random: int | None = RANDOM_TRIALS,
-    stage4_goals: str = "dqn",
+    stage4_goals: str = STAGE4_GOALS,
 ) -> dict[str, Any]:
     """Drive `policy` over the paper trials and the random ones; per-trial rows and the
     trajectory of the figure trial."""
@@ -369,7 +386,7 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
     """Train one RL agent (or take the planner), then drive it over the trials."""
     stage, method = int(spec.params["stage"]), spec.params["method"]
     quick = bool(spec.params.get("quick"))
-    stage4 = spec.params.get("stage4_goals", "dqn")
+    stage4 = spec.params.get("stage4_goals", STAGE4_GOALS)
     if method == "move_base":
         t0 = time.perf_counter()
         out = evaluate_method(
@@ -696,17 +713,21 @@ method that crashes early *down*), while Move_Base drives on after a collision a
 only the legs that touched something. Where our numbers differ from the paper's, these
 readings account for part of it:
 
-- *Path length.* Our goal counts as reached within 0.2 m (ROBOTIS `respawnGoal.py`), the
-  planner's DWA within 0.05 m (`xy_goal_tolerance`), so an RL path is up to ~0.15 m per goal
-  shorter than move_base's would be on the same route; RoboNav logged its RL paths over the
-  same 0.2 m rule.
+- *Path length.* A goal counts as reached within 0.2 m for every method here (the ROBOTIS
+  rule the RL code used); the paper's move_base drove to its `xy_goal_tolerance` of 0.05 m
+  and turned to the goal's yaw, so its paths are longer than our planner's on the same
+  route (about 0.15-0.25 m per goal).
 - *Clearance* is RoboNav's `metrics.py` number, the mean over steps of the minimum LiDAR
   range, which in the empty stage 1 is mostly the distance to the arena walls (hence ~1 m).
+- *Stage 3* runs the cross at 0.2 rad/s, the rate at which our planner matches the paper's
+  move_base (2/10); at the commanded 0.5 rad/s its rim moves at 0.42 m/s, almost three
+  times the robot's 0.15 m/s, and no method gets through (docs/robonav.md).
+- *Stage 4's paper trials* use the DDPG code's test-mode goal list, on which our planner
+  reproduces Table V's move_base path length; the DQN code's list is
+  `RLCORE_ROBONAV_STAGE4_GOALS=dqn`. Training goals are the ROBOTIS 13-point list either way.
 - *Budgets* are far below the paper's (budget table): our RL runs are 4e4-1.5e5 steps on 2
   CPU cores; `RLCORE_ROBONAV_BUDGET=full --backend ray` runs the paper's order of magnitude.
 - *DQN* here is a Double DQN (rlcore's default); the paper's is vanilla (`double=False`).
-- *The paper's trials* are RoboNav's own goal lists; stage 4 uses the DQN code's 13-point
-  list (the DDPG test list is `stage4_goals="ddpg_test"`).
 """
 
 

@@ -107,7 +107,7 @@ def test_every_method_faces_the_same_paper_trials(monkeypatch):
     assert paper_goals[0] == paper_goals[2]  # the paper set, RL and planner
     from envs.robonav.trials import load_trials
 
-    assert paper_goals[0] == [t["goals"] for t in load_trials(4, "paper")]
+    assert paper_goals[0] == [t["goals"] for t in load_trials(4, "paper", robonav.STAGE4_GOALS)]
 
 
 def _fake_row() -> dict:
