@@ -1,4 +1,5 @@
-"""Replay storage: a preallocated ring of torch tensors for the off-policy algorithms."""
+"""Replay storage: a preallocated ring of torch tensors for the off-policy algorithms, and a
+frame-sharing one for stacked uint8 images."""
 
 from __future__ import annotations
 
@@ -203,4 +204,202 @@ class ReplayBuffer:
             self._next_obs[:size] = state["next_obs"].to(self.device)
         self.pos = int(state["pos"])
         self.size = size
+        self.generator.set_state(state["generator"])
+
+
+class ImageReplayBuffer:
+    """Replay of frame-stacked uint8 images, (K, H, W) each, storing every frame once.
+
+    A transition keeps K frame references for obs and K for next_obs into one ring of
+    `frame_capacity` frames (default 1.5 x capacity), not the stacks themselves:
+    - next_obs whose first K - 1 frames are obs's last K - 1 (frame stacking) adds only
+      its newest frame;
+    - obs equal to the previous `add` call's next_obs in the same row (the same env's
+      next step) adds no frame at all;
+    - any other stack (a reset) stores its frames, a run of equal frames once.
+    Nothing is assumed that is not checked on the data, so sampled stacks are exactly the
+    ones added. When the frame ring wraps, transitions whose frames were overwritten are
+    no longer sampled (`valid`); with frame_capacity >= 2 x capacity and stacks whose
+    reset frames are all equal (DynamicObstacle-v0) none ever is.
+
+    Memory (`nbytes`): `frame_capacity` * H * W bytes of frames plus capacity *
+    (2K * 8 + 8 + 4 (A + 2)) bytes of references, oldest frame, action, reward and flag;
+    1e5 transitions of 4 x 64 x 64 with a 2-d action: 1.5e5 * 4096 + 1e5 * 88 B = 623.2 MB
+    (whole stacks for obs and next_obs would take 3.3 GB). Storage is on the CPU; `sample`
+    moves the batch to `device`.
+    """
+
+    def __init__(
+        self,
+        capacity: int,
+        obs_shape: tuple[int, ...],
+        action_shape: tuple[int, ...],
+        *,
+        discrete_actions: bool = False,
+        device: torch.device | str = "cpu",
+        seed: int = 0,
+        frame_capacity: int | None = None,
+    ) -> None:
+        if capacity < 1:
+            raise ValueError(f"ImageReplayBuffer capacity must be >= 1, got {capacity}")
+        if len(obs_shape) != 3:
+            raise ValueError(f"ImageReplayBuffer needs (K, H, W) observations, got {obs_shape}")
+        self.capacity = int(capacity)
+        self.obs_shape = tuple(int(s) for s in obs_shape)
+        self.action_shape = tuple(action_shape)
+        self.action_size = int(np.prod(self.action_shape)) if self.action_shape else 1
+        self.discrete_actions = discrete_actions
+        self.device = torch.device(device)
+        k, h, w = self.obs_shape
+        cap = self.capacity + self.capacity // 2 if frame_capacity is None else frame_capacity
+        if cap < 2 * k:
+            raise ValueError(f"frame_capacity must be >= 2 K = {2 * k}, got {cap}")
+        self.frame_capacity = int(cap)
+        self._frames = torch.zeros((self.frame_capacity, h, w), dtype=torch.uint8)
+        self._frames_np = self._frames.numpy()
+        # Absolute frame numbers (slot = number % frame_capacity); oldest: the smallest.
+        self._obs_ref = torch.zeros((self.capacity, k), dtype=torch.int64)
+        self._next_ref = torch.zeros((self.capacity, k), dtype=torch.int64)
+        self._oldest = torch.zeros(self.capacity, dtype=torch.int64)
+        self._data = torch.zeros((self.capacity, self.action_size + 2))  # action|reward|term
+        self._last: list[np.ndarray | None] = []  # next_obs refs of the last add, per row
+        self.frames_written = 0
+        self.pos = 0
+        self.size = 0
+        self.generator = torch.Generator()
+        self.generator.manual_seed(int(seed))
+
+    def __len__(self) -> int:
+        return self.size
+
+    @property
+    def nbytes(self) -> int:
+        tensors = (self._frames, self._obs_ref, self._next_ref, self._oldest, self._data)
+        return sum(t.numel() * t.element_size() for t in tensors)
+
+    def _alive(self, refs: np.ndarray) -> bool:
+        return bool(refs.min() >= self.frames_written - self.frame_capacity)
+
+    def _put(self, frame: np.ndarray) -> int:
+        number = self.frames_written
+        self._frames_np[number % self.frame_capacity] = frame
+        self.frames_written += 1
+        return number
+
+    def _store_stack(self, stack: np.ndarray) -> np.ndarray:
+        refs = np.empty(len(stack), dtype=np.int64)
+        for j, frame in enumerate(stack):
+            if j and np.array_equal(frame, stack[j - 1]):
+                refs[j] = refs[j - 1]
+            else:
+                refs[j] = self._put(frame)
+        return refs
+
+    def _stack(self, refs: np.ndarray) -> np.ndarray:
+        return self._frames_np[refs % self.frame_capacity]
+
+    def add(self, obs, actions, rewards, next_obs, terminated) -> None:
+        """Add a batch of n transitions (first axis n); wraps around when full."""
+        obs = np.asarray(obs, dtype=np.uint8)
+        next_obs = np.asarray(next_obs, dtype=np.uint8)
+        n = obs.shape[0] if obs.ndim == 4 else 1
+        obs = obs.reshape(n, *self.obs_shape)
+        next_obs = next_obs.reshape(n, *self.obs_shape)
+        rows = np.concatenate(
+            [
+                np.asarray(actions, dtype=np.float32).reshape(n, self.action_size),
+                np.asarray(rewards, dtype=np.float32).reshape(n, 1),
+                np.asarray(terminated, dtype=np.float32).reshape(n, 1),
+            ],
+            axis=1,
+        )
+        last = self._last if len(self._last) == n else [None] * n
+        self._last = [None] * n
+        for i in range(n):
+            prev = last[i]
+            if prev is not None and self._alive(prev) and np.array_equal(obs[i], self._stack(prev)):
+                obs_refs = prev
+            else:
+                obs_refs = self._store_stack(obs[i])
+            if np.array_equal(next_obs[i, :-1], obs[i, 1:]):
+                next_refs = np.append(obs_refs[1:], self._put(next_obs[i, -1]))
+            else:
+                next_refs = self._store_stack(next_obs[i])
+            j = self.pos
+            self._obs_ref[j] = torch.from_numpy(obs_refs)
+            self._next_ref[j] = torch.from_numpy(next_refs)
+            self._oldest[j] = int(min(obs_refs.min(), next_refs.min()))
+            self._data[j] = torch.from_numpy(rows[i])
+            self._last[i] = next_refs
+            self.pos = (self.pos + 1) % self.capacity
+            self.size = min(self.size + 1, self.capacity)
+
+    def valid(self) -> torch.Tensor:
+        """Mask (size,) of stored transitions whose frames are all still in the ring."""
+        return self._oldest[: self.size] >= self.frames_written - self.frame_capacity
+
+    def sample(self, batch_size: int) -> Batch:
+        """A uniform minibatch (with replacement) over the valid transitions, drawn with the
+        buffer's generator."""
+        if self.size == 0:
+            raise RuntimeError("cannot sample from an empty ImageReplayBuffer")
+        floor = self.frames_written - self.frame_capacity
+        idx = torch.randint(0, self.size, (batch_size,), generator=self.generator)
+        for _ in range(1000):  # redraw the few whose frames the ring has overwritten
+            stale = self._oldest[idx] < floor
+            if not stale.any():
+                break
+            idx[stale] = torch.randint(0, self.size, (int(stale.sum()),), generator=self.generator)
+        else:
+            raise RuntimeError("ImageReplayBuffer: almost no valid transition left to sample")
+        obs = self._frames[self._obs_ref[idx] % self.frame_capacity]
+        next_obs = self._frames[self._next_ref[idx] % self.frame_capacity]
+        rest = self._data[idx]
+        a = self.action_size
+        actions = rest[:, :a]
+        if self.discrete_actions:
+            actions = actions.long()
+        dev = self.device
+        return Batch(
+            obs=obs.to(dev),
+            actions=actions.to(dev),
+            rewards=rest[:, a].to(dev),
+            next_obs=next_obs.to(dev),
+            terminated=rest[:, a + 1].to(dev),
+        )
+
+    # --- checkpointing: plain tensors and ints only ------------------------------------
+
+    def state_dict(self) -> dict:
+        return {
+            "frames": self._frames.clone(),
+            "obs_ref": self._obs_ref[: self.size].clone(),
+            "next_ref": self._next_ref[: self.size].clone(),
+            "oldest": self._oldest[: self.size].clone(),
+            "data": self._data[: self.size].clone(),
+            "frames_written": torch.tensor(self.frames_written),
+            "pos": torch.tensor(self.pos),
+            "size": torch.tensor(self.size),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        size = int(state["size"])
+        if (
+            size > self.capacity
+            or state["frames"].shape != self._frames.shape
+            or state["data"].shape[1:] != self._data.shape[1:]
+        ):
+            raise ValueError(
+                f"image replay state does not fit this buffer: {size} transitions, frames "
+                f"{tuple(state['frames'].shape)} vs capacity {self.capacity}, frames "
+                f"{tuple(self._frames.shape)}"
+            )
+        self._frames.copy_(state["frames"])
+        for name in ("obs_ref", "next_ref", "oldest", "data"):
+            getattr(self, f"_{name}")[:size] = state[name]
+        self.frames_written = int(state["frames_written"])
+        self.pos = int(state["pos"])
+        self.size = size
+        self._last = []  # the next add stores its stacks afresh
         self.generator.set_state(state["generator"])

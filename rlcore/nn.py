@@ -466,3 +466,148 @@ class GaussianPolicyHead(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.distributions.Normal:
         return torch.distributions.Normal(self.mean(obs), self.log_std.exp())
+
+
+# --- convolutional nets for image observations ----------------------------------------------
+# Lillicrap et al. 2016, section 7 (pixels): 3 conv layers of 32 filters, FC layers, the
+# action into the critic's first FC layer, final layer U(+-3e-4). Trained with autograd:
+# has_manual_backward() is False, so DDPG picks AutogradGradients for them.
+
+CNN_FINAL_LAYER_INIT = 3e-4
+"""Final-layer init of the image nets when none is configured (Lillicrap et al. 2016, pixels)."""
+
+
+def _conv_options(name: str, batch_norm: bool, final_layer_init: float | None) -> float:
+    """The image nets' final-layer bound (None: CNN_FINAL_LAYER_INIT); no batch norm."""
+    if batch_norm:
+        raise ValueError(f"{name} has no batch norm: set batch_norm=False for image observations")
+    return CNN_FINAL_LAYER_INIT if final_layer_init is None else final_layer_init
+
+
+class ConvEncoder(nn.Module):
+    """uint8 images (B, C, H, W) -> features (B, out_dim): `channels` conv layers with ReLU.
+
+    The [0, 255] -> [0, 1] scaling happens here and only here: float input is refused, so
+    an image divided by 255 before the net (scaled twice) or not at all cannot slip in.
+    Flattened input (B, C*H*W) is reshaped to `obs_shape`.
+    """
+
+    def __init__(
+        self,
+        obs_shape: Sequence[int],
+        channels: Sequence[int] = (32, 32, 32),
+        kernel_size: int = 3,
+        stride: int = 2,
+    ) -> None:
+        super().__init__()
+        if len(obs_shape) != 3:
+            raise ValueError(f"ConvEncoder needs a (C, H, W) image shape, got {tuple(obs_shape)}")
+        self.obs_shape = tuple(int(s) for s in obs_shape)
+        layers: list[nn.Module] = []
+        width = self.obs_shape[0]
+        for c in channels:
+            layers += [nn.Conv2d(width, c, kernel_size, stride), nn.ReLU()]
+            width = c
+        self.convs = nn.Sequential(*layers)
+        with torch.no_grad():
+            self.out_dim = int(self.convs(torch.zeros(1, *self.obs_shape)).numel())
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if obs.dtype != torch.uint8:
+            raise TypeError(
+                f"ConvEncoder takes uint8 images and scales them itself, got {obs.dtype}: "
+                "pass the raw observation (not divided by 255)"
+            )
+        x = obs.reshape(obs.shape[0], *self.obs_shape).float().mul_(1.0 / 255.0)
+        return self.convs(x).flatten(1)
+
+
+class ConvActor(Actor):
+    """Actor on images: ConvEncoder -> FC `hidden` (ReLU) -> tanh, mapped to the Box.
+
+    Same interface as Actor (forward_normalized, to_box, ...); no hand-written backward.
+    `final_layer_init` None: U(+-CNN_FINAL_LAYER_INIT).
+    """
+
+    def __init__(
+        self,
+        obs_shape: Sequence[int],
+        low: np.ndarray,
+        high: np.ndarray,
+        hidden: Sequence[int] = (200, 200),
+        *,
+        channels: Sequence[int] = (32, 32, 32),
+        batch_norm: bool = False,
+        final_layer_init: float | None = None,
+    ) -> None:
+        bound = _conv_options("ConvActor", batch_norm, final_layer_init)
+        encoder = ConvEncoder(obs_shape, channels)
+        super().__init__(encoder.out_dim, low, high, hidden, final_layer_init=bound)
+        self.encoder = encoder
+
+    def forward_normalized(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net(self.encoder(obs)))
+
+    def has_manual_backward(self) -> bool:
+        return False
+
+
+class ConvCritic(nn.Module):
+    """`n_critics` Q(s, a) nets on images, each with its own ConvEncoder; the action joins
+    the features at FC layer `action_layer` (0: the first FC layer, as Lillicrap et al.).
+
+    Same interface as EnsembleCritic: forward -> (n_critics, B), q1 -> (B,).
+    `final_layer_init` None: U(+-CNN_FINAL_LAYER_INIT).
+    """
+
+    def __init__(
+        self,
+        obs_shape: Sequence[int],
+        action_dim: int,
+        hidden: Sequence[int] = (200, 200),
+        *,
+        n_critics: int = 1,
+        channels: Sequence[int] = (32, 32, 32),
+        batch_norm: bool = False,
+        final_layer_init: float | None = None,
+        action_layer: int = 0,
+    ) -> None:
+        super().__init__()
+        bound = _conv_options("ConvCritic", batch_norm, final_layer_init)
+        if not (isinstance(action_layer, int) and 0 <= action_layer < len(hidden)):
+            raise ValueError(
+                f"ConvCritic.action_layer must be an FC-layer index in [0, {len(hidden) - 1}], "
+                f"got {action_layer!r}"
+            )
+        self.n_critics = n_critics
+        self.action_layer = action_layer
+        self.encoders = nn.ModuleList(ConvEncoder(obs_shape, channels) for _ in range(n_critics))
+        widths = [self.encoders[0].out_dim, *hidden[:-1]]  # each FC layer's input
+        widths[action_layer] += action_dim
+        self.heads = nn.ModuleList()
+        for _ in range(n_critics):
+            layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(widths, hidden, strict=True))
+            last = nn.Linear(hidden[-1], 1)
+            _uniform_(last, bound)
+            layers.append(last)
+            self.heads.append(layers)
+
+    def _member(self, i: int, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        x = self.encoders[i](obs)
+        layers = self.heads[i]
+        for j, layer in enumerate(layers[:-1]):
+            if j == self.action_layer:
+                x = torch.cat([x, action], dim=1)
+            x = torch.relu(layer(x))
+        return layers[-1](x).squeeze(-1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """All critics: returns (n_critics, B)."""
+        return torch.stack([self._member(i, obs, action) for i in range(self.n_critics)])
+
+    def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The first critic only: returns (B,)."""
+        return self._member(0, obs, action)
+
+    def has_manual_backward(self) -> bool:
+        return False
