@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from rlcore.agent import Agent, LearnSession
-from rlcore.buffers import ReplayBuffer
+from rlcore.agent import Agent, LearnSession, is_image_space
+from rlcore.buffers import ImageReplayBuffer, ReplayBuffer
 from rlcore.config import OffPolicyConfig
 
 
@@ -40,27 +40,41 @@ class _MetricQueue:
 class OffPolicyAgent(Agent):
     """Replay-based agent. Subclasses implement action selection and `_train`.
 
-    Update ratio: one round of `gradient_steps` updates is due at every multiple of
-    `train_freq` environment steps beyond `learning_starts` (Stable-Baselines3's rule: with
-    learning_starts 1000 and train_freq 256 the first round comes at step 1024), steps
-    counted over all envs of a vector env, so the ratio of updates to data does not depend
-    on `num_envs`.
+    Update ratio, Stable-Baselines3's rule: one round of `gradient_steps` updates after
+    every `train_freq` vector steps (calls of env.step, each one transition per env), once
+    `num_timesteps > learning_starts`; with learning_starts 1000 and train_freq 256 on one
+    env the first round comes at step 1024. With n envs, updates per transition are
+    gradient_steps / (train_freq * n), as in SB3.
+
+    `num_timesteps` counts transitions: the not-real reset step of a next-step autoreset
+    vector env is not counted (budgets, learning_starts and schedules see only real steps).
     """
 
     config: OffPolicyConfig
 
     def _build_buffer(self, action_shape: tuple[int, ...], discrete: bool) -> None:
         obs_dtype = torch.uint8 if self.observation_space.dtype == np.uint8 else torch.float32
-        self.buffer = ReplayBuffer(
-            self.config.buffer_size,
-            self.observation_space.shape,
-            action_shape,
-            obs_dtype=obs_dtype,
-            discrete_actions=discrete,
-            device=self.device,
-            seed=self.buffer_seed,
-        )
+        if is_image_space(self.observation_space):  # stacked frames: each stored once
+            self.buffer = ImageReplayBuffer(
+                self.config.buffer_size,
+                self.observation_space.shape,
+                action_shape,
+                discrete_actions=discrete,
+                device=self.device,
+                seed=self.buffer_seed,
+            )
+        else:
+            self.buffer = ReplayBuffer(
+                self.config.buffer_size,
+                self.observation_space.shape,
+                action_shape,
+                obs_dtype=obs_dtype,
+                discrete_actions=discrete,
+                device=self.device,
+                seed=self.buffer_seed,
+            )
         self._train_rounds = 0
+        self._vector_steps = 0  # env.step calls in learn(): what train_freq counts
         self._pending: dict[str, _MetricQueue] = {}
         self._next_log = self.config.log_interval
 
@@ -114,7 +128,8 @@ class OffPolicyAgent(Agent):
                 env_actions, stored = self._explore(obs)
             step = stepper.step(env_actions)
             self._store(step, stored)
-            self.num_timesteps += self.num_envs
+            self.num_timesteps += int(np.count_nonzero(step.valid))  # real transitions only
+            self._vector_steps += 1
             if step.episodes:
                 for episode in step.episodes:
                     self._episode_finished(episode)
@@ -139,18 +154,14 @@ class OffPolicyAgent(Agent):
             )
 
     def _train_if_due(self) -> None:
+        """A round after every `train_freq` vector steps once past learning_starts (SB3)."""
         cfg = self.config
-        rounds_due = max(
-            0, self.num_timesteps // cfg.train_freq - cfg.learning_starts // cfg.train_freq
-        )
-        if rounds_due <= self._train_rounds:
+        if self._vector_steps % cfg.train_freq or self.num_timesteps <= cfg.learning_starts:
             return
         if len(self.buffer) < cfg.batch_size or cfg.gradient_steps == 0:
-            self._train_rounds = rounds_due  # nothing to learn from yet: skip, don't queue
-            return
-        n_rounds = rounds_due - self._train_rounds
-        self._train_rounds = rounds_due
-        self._train(n_rounds * cfg.gradient_steps)
+            return  # nothing to learn from yet: skip, don't queue
+        self._train_rounds += 1
+        self._train(cfg.gradient_steps)
 
     def _flush_metrics(self) -> None:
         extra: dict[str, Any] = {}
@@ -168,7 +179,11 @@ class OffPolicyAgent(Agent):
     def state_dict(self, *, include_buffer: bool = False) -> dict[str, Any]:
         """Agent.state_dict plus the training-round and logging counters (and the buffer)."""
         state = super().state_dict(include_buffer=include_buffer)
-        state["meta"]["counters"].update(train_rounds=self._train_rounds, next_log=self._next_log)
+        state["meta"]["counters"].update(
+            train_rounds=self._train_rounds,
+            next_log=self._next_log,
+            vector_steps=self._vector_steps,
+        )
         if include_buffer:
             state["tensors"]["buffer"] = self.buffer.state_dict()
         return state
@@ -178,5 +193,9 @@ class OffPolicyAgent(Agent):
         counters = state["meta"]["counters"]
         self._train_rounds = int(counters["train_rounds"])
         self._next_log = int(counters["next_log"])
+        # Checkpoints from before vector_steps counted num_envs timesteps per vector step.
+        self._vector_steps = int(
+            counters.get("vector_steps", self.num_timesteps // max(self.num_envs, 1))
+        )
         if "buffer" in state["tensors"]:
             self.buffer.load_state_dict(state["tensors"]["buffer"])

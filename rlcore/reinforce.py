@@ -199,7 +199,7 @@ class REINFORCE(Agent):
             env_actions, stored = self._sample(obs)
             step = stepper.step(env_actions)
             self.episode_buffer.add(step.obs, stored, step.rewards, step.valid)
-            self.num_timesteps += self.num_envs
+            self.num_timesteps += int(np.count_nonzero(step.valid))  # not autoreset steps
             for episode in step.episodes:
                 i = episode["env"]
                 bootstrap = 0.0

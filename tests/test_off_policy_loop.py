@@ -60,8 +60,9 @@ def test_next_step_autoreset_transition_is_not_stored():
     assert n_episodes > 10
     # Every env step is a stored transition except one fake reset step per finished episode
     # (minus episodes whose reset step has not happened yet at the end of training).
-    fake = agent.num_timesteps - len(agent.buffer)
+    fake = 3 * agent._vector_steps - len(agent.buffer)
     assert n_episodes - 3 <= fake <= n_episodes
+    assert agent.num_timesteps == len(agent.buffer)  # the fake steps are not counted either
     # A stored obs is never a terminal CartPole state (those only appear as fake-step obs).
     assert (obs[:, 2].abs() <= 0.2095).all() and (obs[:, 0].abs() <= 2.4).all()
     assert terminated.sum().item() == sum(e["terminated"] for e in agent.episodes)
@@ -78,14 +79,23 @@ def test_same_step_autoreset_uses_final_obs():
     assert (obs.argmax(1) != 4).all()
 
 
-def test_update_ratio_does_not_depend_on_num_envs():
+def test_train_freq_counts_vector_steps_as_in_sb3():
+    # SB3: train_freq counts env.step calls (each one transition per env), so with 4 envs
+    # train_freq=2 is one round per 8 transitions. Before: per 2 transitions (4x SB3's).
     single = DQN("CartPole-v1", seed=0, learning_starts=100, batch_size=16, train_freq=2)
     single.learn(400)
     vec = gym.make_vec("CartPole-v1", num_envs=4, vectorization_mode="sync")
     multi = DQN(vec, seed=0, learning_starts=100, batch_size=16, train_freq=2)
-    multi.learn(400)
+    trace = []
+    multi.learn(
+        400, callback=lambda a: trace.append((a._vector_steps, a.num_timesteps, a.num_updates))
+    )
     assert single.num_updates == (400 - 100) // 2
-    assert multi.num_updates == (multi.num_timesteps - 100) // 2
+    updates = 0
+    for vector_steps, timesteps, num_updates in trace:
+        updates += vector_steps % 2 == 0 and timesteps > 100
+        assert num_updates == updates, (vector_steps, timesteps)
+    assert updates < (400 - 100) // 4  # the old rule gave one update per 2 transitions
 
 
 def test_training_rounds_fall_on_multiples_of_train_freq():
