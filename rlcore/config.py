@@ -1,8 +1,10 @@
 """Frozen, validated configuration dataclasses, one per algorithm.
 
 Field names follow Stable-Baselines3 where the meaning is the same. Defaults are those of
-each algorithm's original paper (never tuned to one environment); paper-specific settings
-live in `experiments`. Every config validates itself at construction: a bad value raises
+each algorithm's original paper (never tuned to one environment), except DDPG's: its
+paper's settings learn poorly, so its defaults are Stable-Baselines3's and the paper's are
+the preset `DDPGConfig.lillicrap2016()`. Settings of the applied papers live in
+`experiments`. Every config validates itself at construction: a bad value raises
 `ValueError` naming the field and the allowed range. Configs round-trip through JSON.
 """
 
@@ -174,11 +176,14 @@ class OffPolicyConfig(BaseConfig):
 
     buffer_size: int = 1_000_000
     learning_starts: int = 1000
-    """Environment steps of uniform random actions before learning starts."""
+    """Transitions of uniform random actions before learning starts (the not-real reset
+    step of a next-step autoreset vector env is not counted, nor in any other budget)."""
     batch_size: int = 100
     tau: float = 0.005
     train_freq: int = 1
-    """Environment steps (over all envs) per round of `gradient_steps` updates."""
+    """Vector steps (env.step calls, one transition per env) per round of `gradient_steps`
+    updates, Stable-Baselines3's meaning: with n envs, train_freq=4 is one round per 4n
+    transitions. On a single env the two counts agree."""
     gradient_steps: int = 1
 
     def validate(self) -> None:
@@ -200,8 +205,12 @@ class OffPolicyConfig(BaseConfig):
 class DQNConfig(OffPolicyConfig):
     """Double DQN (van Hasselt, Guez & Silver 2016), with the Nature-DQN hyperparameters.
 
-    The paper uses RMSProp; rlcore uses Adam (as Stable-Baselines3 does). `hidden` replaces
-    the Atari CNN with an MLP for vector observations.
+    Mnih et al. 2015, Extended Data Table 1: replay start 50,000 and epsilon 1 -> 0.1 over
+    1,000,000 (the table's "frames", taken as env steps as Stable-Baselines3 does), an
+    update every 4 steps, and a target update every 10,000 parameter updates, which is
+    `target_update_interval=40_000` env steps at train_freq=4. The paper
+    uses RMSProp; rlcore uses Adam (as Stable-Baselines3 does). `hidden` replaces the Atari
+    CNN with an MLP for vector observations.
     """
 
     algorithm: ClassVar[str] = "DQN"
@@ -212,10 +221,11 @@ class DQNConfig(OffPolicyConfig):
     batch_size: int = 32
     tau: float = 1.0
     train_freq: int = 4
-    target_update_interval: int = 10_000
-    """Environment steps between target updates: a hard copy if tau == 1, else a Polyak
-    step with tau (Stable-Baselines3's meaning). The Nature paper counts 10,000 parameter
-    updates; with train_freq=4 that is 40,000 env steps."""
+    target_update_interval: int = 40_000
+    """Transitions (env steps summed over envs, Stable-Baselines3's unit) between target
+    updates: a hard copy if tau == 1, else a Polyak step with tau. Nature DQN's 10,000
+    counts parameter updates: at train_freq=4 and gradient_steps=1 that is 40,000 env steps,
+    this default. (SB3's own default is 10_000 env steps, i.e. 2,500 updates.)"""
     exploration_schedule: Schedule = ((0, 1.0), (1_000_000, 0.1))
     """Epsilon over environment steps (piecewise linear)."""
     double: bool = True
@@ -258,9 +268,17 @@ class ActorCriticConfig(OffPolicyConfig):
     epsilon_schedule: Schedule | None = None
     """Probability of a uniform random action over environment steps (None: never)."""
     batch_norm: bool = False
+    """Batch norm where Lillicrap et al. 2016 put it: the actor's state input and every
+    hidden layer; the critic's state input and its hidden layers before the action joins
+    (with critic_action_layer=0, the state input only). Acting and targets use the running
+    statistics (eval mode); the target nets copy the online nets' statistics."""
     critic_weight_decay: float = 0.0
+    """Coupled L2 (added to the gradient, as torch.optim.Adam) on every critic parameter."""
     final_layer_init: float | None = None
     """If set, the last layers of actor and critic start uniform in +-this (DDPG: 3e-3)."""
+    critic_action_layer: int = 0
+    """Hidden layer of the critic whose input the action joins: 0 = the input layer, with
+    the state; 1 = the second hidden layer (Lillicrap et al. 2016)."""
 
     def validate(self) -> None:
         super().validate()
@@ -283,6 +301,7 @@ class ActorCriticConfig(OffPolicyConfig):
         check_range(self, "critic_weight_decay", 0.0, None)
         if self.final_layer_init is not None:
             check_range(self, "final_layer_init", 0.0, None, low_open=True)
+        check_range(self, "critic_action_layer", 0, len(self.critic_hidden) - 1, integer=True)
 
 
 @dataclass(frozen=True)
@@ -300,29 +319,61 @@ class TD3Config(ActorCriticConfig):
 
 @dataclass(frozen=True)
 class DDPGConfig(ActorCriticConfig):
-    """DDPG (Lillicrap et al. 2016), section 7 of the paper.
+    """DDPG with the modern defaults of Stable-Baselines3's DDPG (2.x).
 
-    Adam lr 1e-4 (actor) / 1e-3 (critic, L2 weight decay 1e-2), (400, 300) hidden, batch 64,
-    tau 0.001, Ornstein-Uhlenbeck noise theta 0.15, sigma 0.2, final layers uniform in
-    +-3e-3, batch normalisation. One critic, no delay, no target smoothing. The paper gives
-    no warm-up; rlcore starts learning once one minibatch is stored.
+    SB3's DDPG is Fujimoto et al. 2018's re-tuned DDPG ("OurDDPG", TD3 paper section 6.1)
+    with batch 256: Adam lr 1e-3 for both nets, (400, 300) hidden, tau 0.005, 100 warm-up
+    steps, no batch norm, no critic L2, the action at the critic's input; one critic, no
+    delay, no target smoothing. SB3 adds no exploration noise by default; rlcore adds the
+    TD3 paper's N(0, 0.1) (Gaussian, std as a fraction of the half-range of the box).
+
+    Lillicrap et al. 2016's own settings (batch norm, critic L2 1e-2, OU noise, tau 1e-3,
+    the action at the critic's second layer) are `DDPGConfig.lillicrap2016()`: on
+    Pendulum-v1 they learn far slower (docs/algorithms.md, "DDPG defaults").
     """
 
     algorithm: ClassVar[str] = "DDPG"
 
-    actor_lr: float = 1e-4
-    critic_lr: float = 1e-3
-    batch_size: int = 64
-    learning_starts: int = 64
-    tau: float = 0.001
+    batch_size: int = 256
+    learning_starts: int = 100
     n_critics: int = 1
     policy_delay: int = 1
     target_policy_noise: float = 0.0
-    action_noise: float = 0.2
-    noise_type: str = "ou"
-    batch_norm: bool = True
-    critic_weight_decay: float = 1e-2
-    final_layer_init: float | None = 3e-3
+
+    @classmethod
+    def lillicrap2016(cls, **changes: Any) -> DDPGConfig:
+        """Lillicrap et al. 2016, section 7 (low-dimensional observations), `changes` on top.
+
+        Adam lr 1e-4 (actor) / 1e-3 (critic) with L2 weight decay 1e-2 on the critic,
+        (400, 300) hidden, batch 64, tau 0.001, gamma 0.99, Ornstein-Uhlenbeck noise theta
+        0.15 sigma 0.2, final layers (weights and biases) uniform in +-3e-3, the others
+        U(+-1/sqrt(fan-in)) (PyTorch's default), batch norm on the state input and every
+        layer of the actor and on the critic's state path up to the action, which joins at
+        the second hidden layer. The paper gives no warm-up: learning starts once one
+        minibatch is stored. rlcore's Adam applies the L2 to every critic parameter (biases
+        and batch-norm scales too), as torch.optim.Adam(weight_decay=) does.
+        """
+        return cls(**{**DDPG_LILLICRAP2016, **changes})
+
+
+DDPG_LILLICRAP2016: dict[str, Any] = {
+    "actor_lr": 1e-4,
+    "critic_lr": 1e-3,
+    "critic_weight_decay": 1e-2,
+    "actor_hidden": (400, 300),
+    "critic_hidden": (400, 300),
+    "critic_action_layer": 1,
+    "batch_size": 64,
+    "learning_starts": 64,
+    "tau": 0.001,
+    "gamma": 0.99,
+    "noise_type": "ou",
+    "action_noise": 0.2,
+    "ou_theta": 0.15,
+    "final_layer_init": 3e-3,
+    "batch_norm": True,
+}
+"""The fields `DDPGConfig.lillicrap2016()` sets (Lillicrap et al. 2016, section 7)."""
 
 
 # --- on-policy -------------------------------------------------------------------------------

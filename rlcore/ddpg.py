@@ -17,10 +17,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from rlcore.agent import space_text
+from rlcore.agent import is_image_space, space_text
 from rlcore.config import DDPGConfig
 from rlcore.exploration import current_scale, make_noise
-from rlcore.nn import Actor, EnsembleCritic, unit_to_box
+from rlcore.nn import Actor, ConvActor, ConvCritic, EnsembleCritic, unit_to_box
 from rlcore.off_policy import OffPolicyAgent
 from rlcore.optim import Adam, FlatParameters, clip_grad_norm
 from rlcore.targets import soft_update
@@ -117,21 +117,29 @@ class DDPG(OffPolicyAgent):
         low = space.low.astype(np.float32).reshape(-1)
         high = space.high.astype(np.float32).reshape(-1)
         self._box = (low, 0.5 * (high - low), high)  # unit_to_box's (low, half_range, high)
-        self.actor = Actor(
-            self.obs_dim,
+        # Image observations (3-d uint8 Box, channel-first): the CNN nets of rlcore.nn, which
+        # take the raw uint8 batch (preprocess passes it through) and train with autograd.
+        self._image_obs = is_image_space(self.observation_space)
+        actor_cls, critic_cls = (
+            (ConvActor, ConvCritic) if self._image_obs else (Actor, EnsembleCritic)
+        )
+        obs_in = self.observation_space.shape if self._image_obs else self.obs_dim
+        self.actor = actor_cls(
+            obs_in,
             low,
             high,
             cfg.actor_hidden,
             batch_norm=cfg.batch_norm,
             final_layer_init=cfg.final_layer_init,
         ).to(self.device)
-        self.critic = EnsembleCritic(
-            self.obs_dim,
+        self.critic = critic_cls(
+            obs_in,
             self.action_dim,
             cfg.critic_hidden,
             n_critics=cfg.n_critics,
             batch_norm=cfg.batch_norm,
             final_layer_init=cfg.final_layer_init,
+            action_layer=cfg.critic_action_layer,
         ).to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
@@ -166,6 +174,12 @@ class DDPG(OffPolicyAgent):
     @property
     def policy(self) -> torch.nn.Module:
         return self.actor
+
+    def preprocess(self, obs: torch.Tensor) -> torch.Tensor:
+        """Images stay raw uint8 (B, C, H, W): the CNN scales them itself, exactly once."""
+        if self._image_obs:
+            return obs
+        return super().preprocess(obs)
 
     def _has_manual_backward(self) -> bool:
         return self.critic.has_manual_backward() and self.actor.has_manual_backward()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 
@@ -231,7 +230,8 @@ class Actor(nn.Module):
 
     The map uses each dimension's own low/high: action = low + (y + 1) / 2 * (high - low)
     (`unit_to_box`). `forward_normalized` returns y itself, which the TD3 target smoothing
-    works on.
+    works on. `batch_norm=True` normalises the state input and every hidden layer
+    (Lillicrap et al. 2016, section 7: "the state input and all layers of the mu network").
     """
 
     def __init__(
@@ -263,8 +263,11 @@ class Actor(nn.Module):
         # The box itself, for unit_to_box; not saved (checkpoints hold scale and center).
         self.register_buffer("low", low_t, persistent=False)
         self.register_buffer("high", high_t, persistent=False)
+        self.input_norm = nn.BatchNorm1d(obs_dim) if batch_norm else None
 
     def forward_normalized(self, obs: torch.Tensor) -> torch.Tensor:
+        if self.input_norm is not None:
+            obs = self.input_norm(obs)
         return torch.tanh(self.net(obs))
 
     def to_box(self, y: torch.Tensor) -> torch.Tensor:
@@ -278,7 +281,7 @@ class Actor(nn.Module):
         return self.to_box(self.forward_normalized(obs))
 
     def has_manual_backward(self) -> bool:
-        return self.net.has_manual_backward()
+        return self.input_norm is None and self.net.has_manual_backward()
 
     def forward_cached(self, obs: torch.Tensor) -> tuple[torch.Tensor, tuple]:
         """forward_normalized() without autograd, plus what backward_cached() needs."""
@@ -347,6 +350,13 @@ class EnsembleCritic(nn.Module):
     Weights are stacked (n, in, out) and applied with batched matmuls, so the twin critics
     of TD3 cost one set of kernels, not two Python calls. `q1` evaluates the first critic
     only (the actor loss needs just that one).
+
+    `action_layer`: the hidden layer whose input the action joins: 0 = with the state at
+    the input; Lillicrap et al. 2016 use 1 ("actions were not included until the 2nd hidden
+    layer of Q"). `batch_norm=True` normalises the state path before the action joins: the
+    state input and hidden layers 0 .. action_layer - 1 (their "all layers of the Q network
+    prior to the action input"). The hand-written backward covers action_layer=0 without
+    batch norm; other nets take the plain-ops path that autograd differentiates.
     """
 
     def __init__(
@@ -359,17 +369,27 @@ class EnsembleCritic(nn.Module):
         activation: str = "relu",
         batch_norm: bool = False,
         final_layer_init: float | None = None,
+        action_layer: int = 0,
     ) -> None:
         super().__init__()
+        if not (isinstance(action_layer, int) and 0 <= action_layer < len(hidden)):
+            raise ValueError(
+                f"EnsembleCritic.action_layer must be a hidden-layer index in "
+                f"[0, {len(hidden) - 1}], got {action_layer!r}"
+            )
         self.n_critics = n_critics
-        widths = [obs_dim + action_dim, *hidden]
+        self.action_layer = action_layer
+        in_widths = [obs_dim, *hidden[:-1]]
+        in_widths[action_layer] += action_dim
         self.layers = nn.ModuleList(
-            EnsembleLinear(n_critics, a, b) for a, b in itertools.pairwise(widths)
+            EnsembleLinear(n_critics, a, b) for a, b in zip(in_widths, hidden, strict=True)
         )
+        self.state_norm = EnsembleBatchNorm(n_critics, obs_dim) if batch_norm else None
         self.norms = nn.ModuleList(
-            EnsembleBatchNorm(n_critics, h) if batch_norm else nn.Identity() for h in hidden
+            EnsembleBatchNorm(n_critics, h) if batch_norm and j < action_layer else nn.Identity()
+            for j, h in enumerate(hidden)
         )
-        self.out = EnsembleLinear(n_critics, widths[-1], 1, init_bound=final_layer_init)
+        self.out = EnsembleLinear(n_critics, hidden[-1], 1, init_bound=final_layer_init)
         self.act = _activation(activation)()
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -379,6 +399,8 @@ class EnsembleCritic(nn.Module):
     def _run(
         self, obs: torch.Tensor, action: torch.Tensor, inputs: list[torch.Tensor] | None
     ) -> torch.Tensor:
+        if self.action_layer or self.state_norm is not None:
+            return self._run_general(obs, action)
         x = torch.cat([obs, action], dim=1).expand(self.n_critics, -1, -1)
         act = _manual_activation(self.act) or self.act
         if not torch.is_grad_enabled():
@@ -394,10 +416,26 @@ class EnsembleCritic(nn.Module):
             inputs.append(x)
         return torch.baddbmm(self.out.bias, x, self.out.weight).squeeze(-1)
 
+    def _run_general(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """forward() for any action_layer and batch norm, in plain ops (no cached inputs)."""
+        n = self.n_critics
+        x = obs.expand(n, -1, -1)
+        if self.state_norm is not None:
+            x = self.state_norm(x)
+        for j, (layer, norm) in enumerate(zip(self.layers, self.norms, strict=True)):
+            if j == self.action_layer:
+                x = torch.cat([x, action.expand(n, -1, -1)], dim=2)
+            x = self.act(norm(layer(x)))
+        return self.out(x).squeeze(-1)
+
     def q1(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The first critic only: returns (B,)."""
-        x = torch.cat([obs, action], dim=1)
-        for layer, norm in zip(self.layers, self.norms, strict=True):
+        x = obs
+        if self.state_norm is not None:
+            x = self.state_norm.forward_member(x, 0)
+        for j, (layer, norm) in enumerate(zip(self.layers, self.norms, strict=True)):
+            if j == self.action_layer:
+                x = torch.cat([x, action], dim=1)
             x = layer.forward_member(x, 0)
             if isinstance(norm, EnsembleBatchNorm):
                 x = norm.forward_member(x, 0)
@@ -406,8 +444,8 @@ class EnsembleCritic(nn.Module):
 
     def has_manual_backward(self) -> bool:
         """True when forward_cached()/backward_cached() cover this net (ReLU or Tanh, no BN)."""
-        no_norms = all(type(norm) is nn.Identity for norm in self.norms)
-        return no_norms and _manual_activation(self.act) is not None
+        no_norms = self.state_norm is None and all(type(n) is nn.Identity for n in self.norms)
+        return no_norms and self.action_layer == 0 and _manual_activation(self.act) is not None
 
     def forward_cached(
         self, obs: torch.Tensor, action: torch.Tensor

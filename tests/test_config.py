@@ -67,5 +67,13 @@ def test_paper_defaults():
     td3, ddpg, dqn = TD3Config(), DDPGConfig(), DQNConfig()
     assert (td3.policy_delay, td3.target_policy_noise, td3.target_noise_clip) == (2, 0.2, 0.5)
     assert (td3.n_critics, td3.tau, td3.batch_size) == (2, 0.005, 100)
-    assert (ddpg.n_critics, ddpg.policy_delay, ddpg.tau, ddpg.noise_type) == (1, 1, 0.001, "ou")
+    # DDPG's defaults are SB3's (tests/test_correctness_ddpg.py); the paper's are a preset.
+    assert (ddpg.n_critics, ddpg.policy_delay, ddpg.tau, ddpg.noise_type) == (
+        1,
+        1,
+        0.005,
+        "gaussian",
+    )
+    paper = DDPGConfig.lillicrap2016()
+    assert (paper.n_critics, paper.policy_delay, paper.tau, paper.noise_type) == (1, 1, 0.001, "ou")
     assert dqn.double is True
