@@ -45,6 +45,21 @@ def resolve_device(device: str | torch.device) -> torch.device:
         ) from err
 
 
+def is_image_space(space: gym.Space) -> bool:
+    """Stable-Baselines3's rule (`is_image_space`): a 3-d uint8 Box with low 0 and high 255.
+
+    Only such observations are divided by 255; other uint8 Boxes (counts, indices) are
+    converted to float unscaled.
+    """
+    return (
+        isinstance(space, gym.spaces.Box)
+        and space.dtype == np.uint8
+        and len(space.shape) == 3
+        and bool(np.all(space.low == 0))
+        and bool(np.all(space.high == 255))
+    )
+
+
 def space_text(space: gym.Space) -> str:
     """A space for error messages, with its type: "Box Box(-1.0, 1.0, (3,), float32)"."""
     return f"{type(space).__name__} {space}"
@@ -101,6 +116,7 @@ class Agent:
         self.env = make_env(env)
         self.observation_space, self.action_space = single_spaces(self.env)
         self._check_spaces(self.observation_space, self.action_space)
+        self._scale_obs = is_image_space(self.observation_space)  # preprocess() / 255
         self.device = resolve_device(device)
         if seed is None:
             seed = int(np.random.SeedSequence().entropy % (2**31))
@@ -160,8 +176,9 @@ class Agent:
         return int(np.prod(self.observation_space.shape))
 
     def preprocess(self, obs: torch.Tensor) -> torch.Tensor:
-        """Flatten observations to (batch, obs_dim) floats; uint8 images are scaled to [0, 1]."""
-        if obs.dtype == torch.uint8:
+        """Flatten observations to (batch, obs_dim) floats; images (`is_image_space`) are
+        scaled from [0, 255] to [0, 1], nothing else is."""
+        if obs.dtype == torch.uint8 and self._scale_obs:
             obs = obs.float().div_(255.0)
         elif obs.dtype != torch.float32:
             obs = obs.float()
@@ -343,6 +360,7 @@ class Agent:
                 "python": python_rng_to_json(random.getstate()),
                 "numpy_global": numpy_legacy_to_json(np.random.get_state()),  # noqa: NPY002
                 "agent": self.rng.bit_generator.state,
+                "act": self.act_rng.bit_generator.state,  # act(deterministic=False)
                 "env": stepper.rng_state(),
             }
             meta["at_episode_boundary"] = stepper.at_episode_boundary
@@ -373,6 +391,8 @@ class Agent:
             random.setstate(python_rng_from_json(rng["python"]))
             np.random.set_state(numpy_legacy_from_json(rng["numpy_global"]))  # noqa: NPY002
             self.rng.bit_generator.state = rng["agent"]
+            if "act" in rng:  # older checkpoints did not save it
+                self.act_rng.bit_generator.state = rng["act"]
             self._get_stepper().set_rng_state(rng["env"])
 
     def save(self, path: str | os.PathLike, *, include_buffer: bool = False) -> Path:

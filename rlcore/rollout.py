@@ -19,7 +19,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector import AsyncVectorEnv, AutoresetMode, VectorEnv
 
 ENVS_NAMESPACE = "rlcore"
 """Namespace of the ids that the separate `envs` package registers when imported."""
@@ -277,18 +277,42 @@ class EnvStepper:
             return [env.unwrapped if hasattr(env, "unwrapped") else env]
         return [env.unwrapped]
 
+    def _is_async(self) -> bool:
+        return isinstance(getattr(self.env, "unwrapped", None), AsyncVectorEnv)
+
     def rng_state(self) -> list[dict | None]:
-        states: list[dict | None] = []
-        for holder in self._generators():
-            rng = getattr(holder, "_np_random", None)
-            states.append(None if rng is None else rng.bit_generator.state)
-        return states
+        """Bit-generator state of each (sub-)env's np_random; None where none exists yet.
+
+        An AsyncVectorEnv's sub-envs live in worker processes: their generators are read
+        with `get_attr("_np_random")` (Gymnasium's documented vector-env attribute access).
+        """
+        if self._is_async():
+            rngs = list(self.env.get_attr("_np_random"))
+        else:
+            rngs = [getattr(holder, "_np_random", None) for holder in self._generators()]
+        return [None if rng is None else rng.bit_generator.state for rng in rngs]
 
     def set_rng_state(self, states: list[dict | None]) -> None:
-        for holder, state in zip(self._generators(), states, strict=False):
-            if state is None:
-                continue
+        """Restore rng_state(); the next reset then continues the saved streams unseeded."""
+
+        def generator(state: dict) -> np.random.Generator:
             rng = np.random.Generator(getattr(np.random, state["bit_generator"])())
             rng.bit_generator.state = state
-            holder.np_random = rng
-        self.seed = None  # the restored generator replaces the first-reset seed
+            return rng
+
+        if not any(state is not None for state in states):
+            return  # nothing was drawn yet: keep the first-reset seed
+        if self._is_async():
+            current = self.env.get_attr("_np_random")
+            self.env.set_attr(
+                "np_random",
+                [
+                    rng if state is None else generator(state)
+                    for rng, state in zip(current, states, strict=True)
+                ],
+            )
+        else:
+            for holder, state in zip(self._generators(), states, strict=False):
+                if state is not None:
+                    holder.np_random = generator(state)
+        self.seed = None  # the restored generators replace the first-reset seed
