@@ -2,8 +2,9 @@
 
 `python -m benchmarks.pendulum_checkpoints [--seeds 3] [--checkpoints 5000 10000 15000]`
 TD3: paper defaults (Fujimoto et al. 2018) except [256, 256] networks, batch 256 and 1,000
-warm-up steps (the paper's 10,000 would leave a 15k budget mostly random). DDPG: the same
-sizes, with `--ddpg-paper` keeping Lillicrap et al.'s batch norm and critic weight decay.
+warm-up steps (the paper's 10,000 would leave a 15k budget mostly random). DDPG: its defaults
+(Stable-Baselines3's) at the same sizes; `--ddpg-paper` adds Lillicrap et al.'s batch norm,
+critic weight decay and critic architecture (`DDPGConfig.lillicrap2016()`'s).
 """
 
 from __future__ import annotations
@@ -46,7 +47,11 @@ def main() -> None:
     parser.add_argument("--only", choices=["TD3", "DDPG"], help="run one algorithm")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    ddpg_extra = {} if args.ddpg_paper else dict(batch_norm=False, critic_weight_decay=0.0)
+    ddpg_extra = (
+        dict(batch_norm=True, critic_weight_decay=1e-2, critic_action_layer=1)
+        if args.ddpg_paper
+        else {}
+    )
     print(
         f"Pendulum-v1, 10 evaluation episodes per checkpoint, seeds 0..{args.seeds - 1}, 1 torch thread"
     )
