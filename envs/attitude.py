@@ -17,6 +17,16 @@ Choices where the paper is silent, each a constructor kwarg:
 - Reward: -|theta_{n+1}|, in degrees by default (`reward_unit="deg"`; the paper's episode
   reward "around -200" over 100 steps only fits degrees), or radians (`reward_unit="rad"`).
 - Episode: 100 steps = 10 s, truncated (not terminated) by the adapter; never terminates.
+  `episode_steps=N` sets another length (e.g. the paper's other reading, 1000 steps)
+  through `gym.make` and `gym.make_vec` alike: `gym.make(id, max_episode_steps=N)` is
+  taken by Gymnasium's own TimeLimit and would leave the core truncating at 100. The core
+  kwarg `max_episode_steps` is the same setting under the base class's name.
+- Integral action (`integral_obs=True`): a third state z, the integral of theta (rad s),
+  integrated with the same explicit Euler step (z_{n+1} = z_n + Ts theta_n), reset to 0
+  with each episode and appended to the observation as `integral_scale * z`. It lets a
+  policy remove a constant offset as a PID controller does: while theta != 0, z keeps
+  moving, so the only rest point of a policy that uses z is theta = 0. `offset_penalty=c` subtracts c |z| (deg s when reward_unit="deg") from the
+  reward, penalising the accumulated offset rather than the angle alone.
 - Initial state: theta_0 ~ U[-20, 20] deg, omega_0 = 0; `reset(options={"theta0_deg": x})`
   pins theta_0 (a scalar, or one value per env for the vector form).
 - Actuator failure (`actuator_failure=True`), for the J. Cai et al. (2023) case that the
@@ -67,6 +77,7 @@ class LaunchVehicleAttitudeCore(BatchedCore):
         max_torque: float = 1.0,
         dt: float = 0.1,
         max_episode_steps: int | None = 100,
+        episode_steps: int | None = None,
         init_angle_deg: float = 20.0,
         reward_unit: str = "deg",
         actuator_failure: bool = False,
@@ -74,8 +85,34 @@ class LaunchVehicleAttitudeCore(BatchedCore):
         failure_floor: float = 0.4,
         failure_start: float = 0.0,
         obs_scale: Sequence[float] = (1.0, 1.0),
+        integral_obs: bool = False,
+        integral_scale: float = 1.0,
+        offset_penalty: float = 0.0,
     ) -> None:
         super().__init__(num_envs)
+        if episode_steps is not None:
+            if max_episode_steps not in (100, episode_steps):
+                raise ValueError(
+                    f"episode_steps={episode_steps} and max_episode_steps={max_episode_steps} "
+                    "are the same setting: give one"
+                )
+            max_episode_steps = episode_steps
+        if max_episode_steps is not None and (
+            not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"episode_steps (max_episode_steps) must be a positive integer or None, "
+                f"got {max_episode_steps!r}"
+            )
+        if not integral_scale > 0 or offset_penalty < 0:
+            raise ValueError(
+                f"need integral_scale > 0 and offset_penalty >= 0, got {integral_scale}, "
+                f"{offset_penalty}"
+            )
+        if offset_penalty and not integral_obs:
+            raise ValueError(
+                "offset_penalty penalises the integral of theta: set integral_obs=True"
+            )
         if inertia <= 0 or max_torque <= 0 or dt <= 0:
             raise ValueError(
                 f"inertia, max_torque and dt must be positive, got {inertia}, {max_torque}, {dt}"
@@ -91,7 +128,7 @@ class LaunchVehicleAttitudeCore(BatchedCore):
         self.inertia = float(inertia)
         self.max_torque = float(max_torque)
         self.dt = float(dt)
-        self.max_episode_steps = max_episode_steps
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.init_angle_deg = float(init_angle_deg)
         self.reward_unit = reward_unit
         self.actuator_failure = bool(actuator_failure)
@@ -101,24 +138,34 @@ class LaunchVehicleAttitudeCore(BatchedCore):
         self.obs_scale = np.asarray(obs_scale, dtype=np.float64).reshape(2)
         if np.any(self.obs_scale <= 0):
             raise ValueError(f"obs_scale must be positive, got {obs_scale!r}")
+        self.integral_obs = bool(integral_obs)
+        self.integral_scale = float(integral_scale)
+        self.offset_penalty = float(offset_penalty)
 
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
-        high = (self._state_bound() * self.obs_scale).astype(np.float32)
-        self.single_observation_space = gym.spaces.Box(-high, high, (2,), np.float32)
+        bound = self._state_bound()
+        high = bound[:2] * self.obs_scale
+        if self.integral_obs:
+            high = np.append(high, bound[2] * self.integral_scale)
+        high = high.astype(np.float32)
+        self.single_observation_space = gym.spaces.Box(-high, high, high.shape, np.float32)
         self.state = np.zeros((self.num_envs, 2))
+        self.integral = np.zeros(self.num_envs)  # z = integral of theta dt (rad s)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self.last_torque = np.zeros(self.num_envs)
 
     def _state_bound(self) -> np.ndarray:
-        """|theta|, |omega| reachable in one episode from |theta0| <= 180 deg, omega0 = 0.
+        """|theta|, |omega|, |z| reachable in one episode from |theta0| <= 180 deg, omega0 = 0.
 
-        |omega_n| <= n Ts tau_max / I and |theta_n| <= |theta0| + Ts^2 tau_max/I n(n-1)/2.
+        |omega_n| <= n Ts tau_max / I, |theta_n| <= |theta0| + Ts^2 tau_max/I n(n-1)/2, and
+        |z_n| <= n Ts max_n |theta_n|.
         """
         if self.max_episode_steps is None:
-            return np.array([np.inf, np.inf])
+            return np.array([np.inf, np.inf, np.inf])
         n = self.max_episode_steps
         acc = self.dt * self.max_torque / self.inertia
-        bound = np.array([np.deg2rad(_MAX_PINNED_DEG) + self.dt * acc * n * (n - 1) / 2, n * acc])
+        theta = np.deg2rad(_MAX_PINNED_DEG) + self.dt * acc * n * (n - 1) / 2
+        bound = np.array([theta, n * acc, n * self.dt * theta])
         return bound * (1 + 1e-6)  # float32 rounding must not push a reachable state outside
 
     def effectiveness(self, steps: np.ndarray | None = None) -> np.ndarray:
@@ -150,27 +197,36 @@ class LaunchVehicleAttitudeCore(BatchedCore):
             theta0 = rng.uniform(-self.init_angle_deg, self.init_angle_deg, n)
         self.state[mask, 0] = np.deg2rad(theta0)
         self.state[mask, 1] = 0.0
+        self.integral[mask] = 0.0
         self.steps[mask] = 0
         self.last_torque[mask] = 0.0
 
     def observe(self) -> np.ndarray:
-        return (self.state * self.obs_scale).astype(np.float32)
+        obs = self.state * self.obs_scale
+        if self.integral_obs:
+            obs = np.concatenate([obs, self.integral_scale * self.integral[:, None]], axis=1)
+        return obs.astype(np.float32)
 
     def step(self, actions: np.ndarray, rng: np.random.Generator):
         eff = self.effectiveness()
         torque = self.max_torque * eff * actions[:, 0].astype(np.float64)
         theta, omega = self.state[:, 0], self.state[:, 1]
-        # Explicit Euler: both updates use the state at the start of the step.
+        # Explicit Euler: every update uses the state at the start of the step.
+        self.integral = self.integral + self.dt * theta
         self.state = np.stack([theta + self.dt * omega, omega + self.dt * torque / self.inertia], 1)
         self.steps = self.steps + 1
         self.last_torque = torque
         theta_deg = np.rad2deg(self.state[:, 0])
-        error = np.abs(theta_deg) if self.reward_unit == "deg" else np.abs(self.state[:, 0])
+        to_unit = np.rad2deg if self.reward_unit == "deg" else np.asarray
+        error = np.abs(to_unit(self.state[:, 0]))
+        if self.offset_penalty:
+            error = error + self.offset_penalty * np.abs(to_unit(self.integral))
         info = {
             "theta_deg": theta_deg,
             "omega": self.state[:, 1].copy(),
             "torque": torque,
             "effectiveness": eff,
+            "integral": self.integral.copy(),
         }
         return -error, np.zeros(self.num_envs, dtype=bool), info
 

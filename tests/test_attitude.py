@@ -10,7 +10,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs  # noqa: F401  (registers the ids)
-from envs.attitude import actuator_effectiveness
+from envs.attitude import LaunchVehicleAttitudeCore, actuator_effectiveness
 
 ENV_ID = "rlcore/LaunchVehicleAttitude-v0"
 
@@ -189,3 +189,71 @@ def test_pinned_reset_per_env():
     np.testing.assert_allclose(np.rad2deg(obs[:, 0]), [-17.8, 0.0, 5.0], rtol=1e-6)
     with pytest.raises(ValueError):
         venv.reset(options={"theta0_deg": np.array([1.0, 2.0])})
+
+
+@pytest.mark.parametrize("vector", [False, True])
+def test_episode_steps_reaches_the_core_through_make_and_make_vec(vector):
+    # gym.make(id, max_episode_steps=N) feeds Gymnasium's TimeLimit, not the core, which
+    # would still truncate at 100: the 1000-step reading needs its own kwarg.
+    env = make_vec(2, episode_steps=1000) if vector else gym.make(ENV_ID, episode_steps=1000)
+    env.reset(seed=0)
+    zero = np.zeros((2, 1) if vector else 1, np.float32)
+    for n in range(1000):
+        *_, trunc, _ = env.step(zero)
+        assert np.all(trunc) == (n == 999) and (np.any(trunc) == (n == 999)), n
+    assert env.unwrapped.core.max_episode_steps == 1000
+
+
+def test_episode_steps_conflicts_and_bad_values_are_errors():
+    with pytest.raises(ValueError, match="episode_steps"):
+        gym.make(ENV_ID, episode_steps=0)
+    with pytest.raises(ValueError, match="same setting"):
+        LaunchVehicleAttitudeCore(episode_steps=1000, max_episode_steps=200)
+    assert LaunchVehicleAttitudeCore(episode_steps=1000).max_episode_steps == 1000
+
+
+def test_integral_observation_integrates_theta_dt_and_resets_per_episode():
+    venv = make_vec(2, integral_obs=True, integral_scale=3.0)
+    assert venv.single_observation_space.shape == (3,)
+    obs, _ = venv.reset(seed=0, options={"theta0_deg": np.array([10.0, -4.0])})
+    np.testing.assert_array_equal(obs[:, 2], 0.0)
+    rng = np.random.default_rng(0)
+    z = np.zeros(2)
+    for n in range(250):  # 2.5 episodes: the same-step autoreset must zero z
+        theta = venv.unwrapped.core.state[:, 0].copy()
+        obs, _, _, trunc, info = venv.step(rng.uniform(-1, 1, (2, 1)).astype(np.float32))
+        z = z + 0.1 * theta  # explicit Euler: the angle at the start of the step
+        np.testing.assert_allclose(info["integral"], z, rtol=1e-12, atol=1e-15)
+        assert trunc.all() == ((n + 1) % 100 == 0)
+        if trunc.any():
+            np.testing.assert_allclose(info["final_obs"][:, 2], 3.0 * z, rtol=1e-5, atol=1e-7)
+            np.testing.assert_array_equal(obs[:, 2], 0.0)
+            z = np.zeros(2)
+        else:
+            np.testing.assert_allclose(obs[:, 2], 3.0 * z, rtol=1e-5, atol=1e-7)
+        assert venv.single_observation_space.contains(obs[0])
+    single = gym.make(ENV_ID, integral_obs=True)
+    single.reset(seed=0, options={"theta0_deg": 5.0})
+    for _ in range(5):
+        single.step(np.zeros(1, np.float32))
+    obs, _ = single.reset(options={"theta0_deg": 5.0})
+    assert obs[2] == 0.0, "z must restart at 0 with each episode"
+
+
+def test_offset_penalty_adds_c_times_the_integral_in_reward_units():
+    plain = gym.make(ENV_ID, integral_obs=True)
+    pen = gym.make(ENV_ID, integral_obs=True, offset_penalty=0.5)
+    for env in (plain, pen):
+        env.reset(seed=0, options={"theta0_deg": 2.0})
+    for n in range(1, 4):  # zero torque from rest: theta stays 2 deg, z = n Ts 2 deg
+        _, r0, *_ = plain.step(np.zeros(1, np.float32))
+        _, r1, *_ = pen.step(np.zeros(1, np.float32))
+        np.testing.assert_allclose(r0, -2.0, rtol=1e-12)
+        np.testing.assert_allclose(r1, -2.0 - 0.5 * n * 0.1 * 2.0, rtol=1e-12)
+    with pytest.raises(ValueError, match="integral_obs"):
+        gym.make(ENV_ID, offset_penalty=1.0)
+    with pytest.raises(ValueError, match="integral_scale"):
+        gym.make(ENV_ID, integral_obs=True, integral_scale=0.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make(ENV_ID, integral_obs=True, offset_penalty=0.1).unwrapped)
