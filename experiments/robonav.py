@@ -115,6 +115,7 @@ DDPG_CONFIG: dict[str, Any] = {
     "batch_size": 64,
     "learning_starts": 500,
     "action_noise": 0.0,
+    "final_layer_init": None,
     "gamma": 0.99,
 }
 # TD3 (ours): the TD3 paper's settings with [256, 256] nets, batch 128.
