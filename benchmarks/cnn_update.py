@@ -1,0 +1,88 @@
+"""Wall time of one DDPG update with the image nets, and the share spent in convolutions.
+
+DDPG on `rlcore/DynamicObstacle-v0` images (4 x 64 x 64, the nets of rlcore.nn: 3 conv
+layers of 32 filters, FC 200-200), replay filled with random-action transitions, then
+`agent._train(1)` timed in a loop (as benchmarks/speed.py does) and profiled once with
+torch.profiler: the convolution share is the CPU self time of the conv forward/backward
+ops over the total. Run: `OMP_NUM_THREADS=1 python -m benchmarks.cnn_update`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import gymnasium as gym
+import torch
+from torch.profiler import ProfilerActivity, profile
+
+import envs  # noqa: F401  (registers the rlcore ids)
+from rlcore.ddpg import DDPG
+
+CONV_OPS = ("conv", "convolution")  # aten::conv2d, aten::mkldnn_convolution, ..._backward
+
+
+def make_agent(batch_size: int) -> DDPG:
+    venv = gym.make_vec(
+        "rlcore/DynamicObstacle-v0", num_envs=16, vectorization_mode="vector_entry_point"
+    )
+    agent = DDPG(
+        venv,
+        seed=0,
+        batch_size=batch_size,
+        buffer_size=10_000,
+        learning_starts=10**9,  # fill the buffer only
+        actor_hidden=(200, 200),
+        critic_hidden=(200, 200),
+    )
+    agent.learn(2_000)
+    return agent
+
+
+def time_update(agent: DDPG, repeats: int, n: int) -> tuple[float, float]:
+    """Median over `repeats` of the mean (wall, process CPU) seconds per update over `n`
+    updates; on a shared machine the CPU time is the fairer figure."""
+    agent._train(5)  # warm-up
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        agent._train(n)
+        wall.append((time.perf_counter() - t0) / n)
+        cpu.append((time.process_time() - c0) / n)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def conv_share(agent: DDPG, n: int) -> float:
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        agent._train(n)
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    conv = sum(e.self_cpu_time_total for e in events if any(k in e.key.lower() for k in CONV_OPS))
+    return conv / total
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[16, 64])
+    parser.add_argument("--updates", type=int, default=20, help="per timing repeat")
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} thread(s), load average "
+        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+    )
+    print("| batch | ms / update (wall) | ms / update (CPU) | share in convolutions |")
+    print("| ---: | ---: | ---: | ---: |")
+    for b in args.batch_sizes:
+        agent = make_agent(b)
+        wall, cpu = time_update(agent, args.repeats, args.updates)
+        share = conv_share(agent, args.updates)
+        print(f"| {b} | {wall * 1e3:.1f} | {cpu * 1e3:.1f} | {share:.0%} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
