@@ -1,0 +1,101 @@
+"""DDPG's defaults vs Stable-Baselines3's DDPG and Lillicrap et al.'s settings, on Pendulum-v1.
+
+`python -m benchmarks.ddpg_defaults VARIANT SEED ['{"field": value, ...}']`, VARIANT one of
+`default` (`DDPGConfig()`), `paper` (`DDPGConfig.lillicrap2016()`) or `sb3` (SB3's DDPG
+with its own defaults; the JSON goes to its constructor). The JSON overrides config fields;
+`"polyak_bn": true` makes the target nets Polyak-average the batch-norm running statistics
+with tau instead of copying the online nets' (a diagnostic variant, not an rlcore option).
+Trains 10,000 steps, then prints one JSON line: the mean return of 10 deterministic
+episodes on a separate env (seeds 10000..10009), and for batch-norm critics the mean
+|Q_train-mode - Q_eval-mode| on 256 replayed transitions. docs/algorithms.md ("Why the
+paper's settings learn slowly here") quotes these lines.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+torch.set_num_threads(1)
+
+
+def evaluate(act, episodes: int = 10) -> float:
+    env = gym.make("Pendulum-v1")
+    returns = []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=10_000 + ep)
+        done, total = False, 0.0
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(act(obs))
+            total += reward
+            done = terminated or truncated
+        returns.append(total)
+    return float(np.mean(returns))
+
+
+def _polyak_batch_norm(agent) -> None:
+    """Targets' running statistics Polyak-averaged with tau alongside the weights."""
+
+    def stats(*nets):
+        return [
+            b
+            for net in nets
+            for name, b in net.named_buffers()
+            if name.endswith(("running_mean", "running_var"))
+        ]
+
+    agent._target_buffers, agent._online_buffers = [], []
+    agent._target_params = [*agent._target_params, *stats(agent.actor_target, agent.critic_target)]
+    agent._online_params = [*agent._online_params, *stats(agent.actor, agent.critic)]
+
+
+def run(variant: str, seed: int, steps: int = 10_000, **kw) -> dict:
+    t0 = time.time()
+    row: dict = {"kind": variant, "seed": seed, "kw": dict(kw)}
+    if variant == "sb3":
+        from stable_baselines3 import DDPG as SB3DDPG
+
+        model = SB3DDPG("MlpPolicy", gym.make("Pendulum-v1"), seed=seed, device="cpu", **kw)
+        model.learn(steps)
+        row["eval10"] = evaluate(lambda o: model.predict(o, deterministic=True)[0])
+        row["wall_s"] = round(time.time() - t0, 1)
+        return row
+    from rlcore import DDPG
+    from rlcore.config import DDPGConfig
+
+    if variant not in ("default", "paper"):
+        raise ValueError(f"variant must be 'default', 'paper' or 'sb3', got {variant!r}")
+    polyak_bn = kw.pop("polyak_bn", False)
+    config = DDPGConfig.lillicrap2016() if variant == "paper" else None
+    agent = DDPG(gym.make("Pendulum-v1"), config, seed=seed, device="cpu", **kw)
+    if polyak_bn:
+        _polyak_batch_norm(agent)
+    agent.learn(steps)
+    row["eval10"] = evaluate(agent.act)
+    row["wall_s"] = round(time.time() - t0, 1)
+    logged = [r for r in agent.history if "q_mean" in r]
+    row["q_mean_last"] = logged[-1]["q_mean"] if logged else None
+    if agent.config.batch_norm:
+        batch = agent.buffer.sample(256)
+        critic = copy.deepcopy(agent.critic)
+        obs = agent.preprocess(batch.obs)
+        with torch.no_grad():
+            q_train = critic.train()(obs, batch.actions)[0]
+            q_eval = critic.eval()(obs, batch.actions)[0]
+        row["bn_train_eval_gap"] = float((q_train - q_eval).abs().mean())
+        row["q_abs"] = float(q_eval.abs().mean())
+    return row
+
+
+if __name__ == "__main__":
+    overrides = json.loads(sys.argv[3]) if len(sys.argv) > 3 else {}
+    print(json.dumps(run(sys.argv[1], int(sys.argv[2]), **overrides)), flush=True)
