@@ -7,7 +7,8 @@ with its own defaults; the JSON goes to its constructor). The JSON overrides con
 with tau instead of copying the online nets' (a diagnostic variant, not an rlcore option).
 Trains 10,000 steps, then prints one JSON line: the mean return of 10 deterministic
 episodes on a separate env (seeds 10000..10009), and for batch-norm critics the mean
-|Q_train-mode - Q_eval-mode| on 256 replayed transitions. docs/algorithms.md ("Why the
+|Q_train-mode - Q_eval-mode| on 256 replayed transitions and `batch_norm_mismatch`.
+docs/algorithms.md ("Why the
 paper's settings learn slowly here") quotes these lines.
 """
 
@@ -58,6 +59,56 @@ def _polyak_batch_norm(agent) -> None:
     agent._online_params = [*agent._online_params, *stats(agent.actor, agent.critic)]
 
 
+def batch_norm_mismatch(agent, batch) -> dict:
+    """Per batch-norm layer of the online nets (on s) and the target nets (on s'): how far
+    the pre-norm batch is from the running statistics the layer normalises with in eval
+    mode: mean |batch mean - running mean| / running std, and mean batch var / running var
+    (0 and 1 when they agree)."""
+    from torch import nn
+
+    from rlcore.nn import EnsembleBatchNorm
+
+    def measure(net, forward) -> dict:
+        out, hooks = {}, []
+        for name, module in net.named_modules():
+            if isinstance(module, EnsembleBatchNorm):
+                bn = module.bn
+            elif isinstance(module, nn.BatchNorm1d) and not name.endswith(".bn"):
+                bn = module
+            else:
+                continue
+
+            def hook(_m, inputs, _out, name=name, bn=bn):
+                x = inputs[0]
+                x = x.transpose(0, 1).reshape(x.shape[1], -1) if x.dim() == 3 else x
+                std = bn.running_var.sqrt()
+                shift = ((x.mean(0) - bn.running_mean).abs() / std).mean().item()
+                ratio = (x.var(0) / bn.running_var).mean().item()
+                out[name] = [round(shift, 3), round(ratio, 3)]
+
+            hooks.append(module.register_forward_hook(hook))
+        with torch.no_grad():
+            forward()
+        for h in hooks:
+            h.remove()
+        return out
+
+    s, s2 = agent.preprocess(batch.obs), agent.preprocess(batch.next_obs)
+    agent.actor.eval()
+    agent.critic.eval()
+    a2 = agent.actor_target.forward_normalized(s2)
+    row = {
+        "actor": measure(agent.actor, lambda: agent.actor.forward_normalized(s)),
+        "actor_target": measure(
+            agent.actor_target, lambda: agent.actor_target.forward_normalized(s2)
+        ),
+        "critic": measure(agent.critic, lambda: agent.critic(s, batch.actions)),
+        "critic_target": measure(agent.critic_target, lambda: agent.critic_target(s2, a2)),
+    }
+    agent.critic.train()
+    return row
+
+
 def run(variant: str, seed: int, steps: int = 10_000, **kw) -> dict:
     t0 = time.time()
     row: dict = {"kind": variant, "seed": seed, "kw": dict(kw)}
@@ -93,6 +144,7 @@ def run(variant: str, seed: int, steps: int = 10_000, **kw) -> dict:
             q_eval = critic.eval()(obs, batch.actions)[0]
         row["bn_train_eval_gap"] = float((q_train - q_eval).abs().mean())
         row["q_abs"] = float(q_eval.abs().mean())
+        row["bn_mismatch"] = batch_norm_mismatch(agent, batch)
     return row
 
 
