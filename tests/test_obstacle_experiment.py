@@ -1,0 +1,57 @@
+"""experiments/obstacle.py: the stage probe, outcome rates, and a tiny run end to end."""
+
+import numpy as np
+import pytest
+
+from experiments import obstacle
+from experiments.runner import run_paper
+
+
+class ConstantAgent:
+    """act() always returns `action`; q_values() returns the number of updates."""
+
+    def __init__(self, action):
+        self.action = np.asarray(action, dtype=np.float32)
+        self.num_updates = 0
+
+    def act(self, obs, deterministic=True):
+        """One action for a single (1-d) observation, a batch of them for a batch."""
+        return self.action.copy() if obs.ndim == 1 else np.tile(self.action, (len(obs), 1))
+
+    def q_values(self, obs, actions):
+        return np.full(len(obs), float(self.num_updates))
+
+
+def test_stage_probe_records_once_per_stage():
+    """Bug caught: stages skipped or repeated when several updates happen between calls."""
+    probe = obstacle.StageProbe(np.zeros((3, 8), np.float32), stage_updates=10)
+    agent = ConstantAgent([0.0, 0.0])
+    for n in (5, 10, 12, 35, 36):
+        agent.num_updates = n
+        probe(agent)
+    assert probe.stages == [1, 2, 3]
+    assert probe.q == [10.0, 35.0, 35.0]  # q at the call that crossed each stage
+
+
+def test_evaluate_rates_classifies_outcomes():
+    """Bug caught: a wall run counted as a collision or rates not summing to one."""
+    out = obstacle.evaluate_rates(ConstantAgent([1.0, -1.0]), {"obs_type": "vector"}, 5, 0)
+    assert out["wall_rate"] == 1.0 and out["success_rate"] == 0.0
+    still = obstacle.evaluate_rates(ConstantAgent([0.0, 0.0]), {"obs_type": "vector"}, 3, 0)
+    assert still["collision_rate"] + still["timeout_rate"] == pytest.approx(1.0)
+
+
+def test_tiny_run_writes_the_figures(tmp_path, monkeypatch):
+    """A 300-step run of DDPG from images and from vectors: loss and Q curves, filmstrip
+    and GIF, rates table (TD3 takes the same code path)."""
+    keep = ("ddpg-image", "ddpg-vector")
+    monkeypatch.setattr(obstacle, "VARIANTS", {k: obstacle.VARIANTS[k] for k in keep})
+    monkeypatch.setenv("RLCORE_OBSTACLE_BUDGET", "300")
+    monkeypatch.setenv("RLCORE_OBSTACLE_EVAL", "2")
+    summary = run_paper("obstacle", out_dir=tmp_path, quick=True, workers=1, progress=False)
+    assert summary.ok, summary.failed
+    text = (tmp_path / "obstacle" / "report.md").read_text()
+    for heading in ("Fig. 2", "Fig. 4", "Success over random obstacle speeds", "Budgets"):
+        assert heading in text
+    figures = {p.name for p in (tmp_path / "obstacle" / "figures").iterdir()}
+    assert {"fig2_critic_loss.png", "fig3_average_q.png", "fig4_ddpg-image.gif"} <= figures
