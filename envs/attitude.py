@@ -25,7 +25,10 @@ Choices where the paper is silent, each a constructor kwarg:
   integrated with the same explicit Euler step (z_{n+1} = z_n + Ts theta_n), reset to 0
   with each episode and appended to the observation as `integral_scale * z`. It lets a
   policy remove a constant offset as a PID controller does: while theta != 0, z keeps
-  moving, so the only rest point of a policy that uses z is theta = 0. `offset_penalty=c` subtracts c |z| (deg s when reward_unit="deg") from the
+  moving, so the only rest point of a policy that uses z is theta = 0.
+  `integral_clip_deg=c` integrates clip(theta, -c, c) instead (the anti-windup clamp of
+  PID practice): the large angles of the transient then add little to z, which holds
+  mostly the residual offset. `offset_penalty=c` subtracts c |z| (deg s when reward_unit="deg") from the
   reward, penalising the accumulated offset rather than the angle alone.
 - Initial state: theta_0 ~ U[-20, 20] deg, omega_0 = 0; `reset(options={"theta0_deg": x})`
   pins theta_0 (a scalar, or one value per env for the vector form).
@@ -87,6 +90,7 @@ class LaunchVehicleAttitudeCore(BatchedCore):
         obs_scale: Sequence[float] = (1.0, 1.0),
         integral_obs: bool = False,
         integral_scale: float = 1.0,
+        integral_clip_deg: float | None = None,
         offset_penalty: float = 0.0,
     ) -> None:
         super().__init__(num_envs)
@@ -109,6 +113,8 @@ class LaunchVehicleAttitudeCore(BatchedCore):
                 f"need integral_scale > 0 and offset_penalty >= 0, got {integral_scale}, "
                 f"{offset_penalty}"
             )
+        if integral_clip_deg is not None and not integral_clip_deg > 0:
+            raise ValueError(f"integral_clip_deg must be positive or None, got {integral_clip_deg}")
         if offset_penalty and not integral_obs:
             raise ValueError(
                 "offset_penalty penalises the integral of theta: set integral_obs=True"
@@ -141,6 +147,7 @@ class LaunchVehicleAttitudeCore(BatchedCore):
         self.integral_obs = bool(integral_obs)
         self.integral_scale = float(integral_scale)
         self.offset_penalty = float(offset_penalty)
+        self.integral_clip = None if integral_clip_deg is None else np.deg2rad(integral_clip_deg)
 
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
         bound = self._state_bound()
@@ -165,7 +172,8 @@ class LaunchVehicleAttitudeCore(BatchedCore):
         n = self.max_episode_steps
         acc = self.dt * self.max_torque / self.inertia
         theta = np.deg2rad(_MAX_PINNED_DEG) + self.dt * acc * n * (n - 1) / 2
-        bound = np.array([theta, n * acc, n * self.dt * theta])
+        z_rate = theta if self.integral_clip is None else min(theta, self.integral_clip)
+        bound = np.array([theta, n * acc, n * self.dt * z_rate])
         return bound * (1 + 1e-6)  # float32 rounding must not push a reachable state outside
 
     def effectiveness(self, steps: np.ndarray | None = None) -> np.ndarray:
@@ -212,7 +220,12 @@ class LaunchVehicleAttitudeCore(BatchedCore):
         torque = self.max_torque * eff * actions[:, 0].astype(np.float64)
         theta, omega = self.state[:, 0], self.state[:, 1]
         # Explicit Euler: every update uses the state at the start of the step.
-        self.integral = self.integral + self.dt * theta
+        clipped = (
+            theta
+            if self.integral_clip is None
+            else np.clip(theta, -self.integral_clip, self.integral_clip)
+        )
+        self.integral = self.integral + self.dt * clipped
         self.state = np.stack([theta + self.dt * omega, omega + self.dt * torque / self.inertia], 1)
         self.steps = self.steps + 1
         self.last_torque = torque

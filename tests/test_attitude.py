@@ -257,3 +257,17 @@ def test_offset_penalty_adds_c_times_the_integral_in_reward_units():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(gym.make(ENV_ID, integral_obs=True, offset_penalty=0.1).unwrapped)
+
+
+def test_integral_clip_integrates_the_clamped_angle():
+    # Anti-windup: from 10 deg with a 1 deg clamp, z grows by Ts * 1 deg per step, not 10.
+    env = gym.make(ENV_ID, integral_obs=True, integral_clip_deg=1.0)
+    env.reset(seed=0, options={"theta0_deg": 10.0})
+    for n in range(1, 4):
+        *_, info = env.step(np.zeros(1, np.float32))
+        np.testing.assert_allclose(info["integral"], n * 0.1 * np.deg2rad(1.0), rtol=1e-12)
+    env.reset(options={"theta0_deg": -0.5})  # inside the clamp: the plain integral
+    *_, info = env.step(np.zeros(1, np.float32))
+    np.testing.assert_allclose(info["integral"], 0.1 * np.deg2rad(-0.5), rtol=1e-12)
+    with pytest.raises(ValueError, match="integral_clip_deg"):
+        gym.make(ENV_ID, integral_obs=True, integral_clip_deg=0.0)
