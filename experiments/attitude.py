@@ -5,7 +5,11 @@
 response from -17.8 deg (Fig. 5) and 100 fixed random initial angles (the paper's "100
 simulations"). Beside the paper's configuration it runs the actuator-failure case of
 J. Cai et al. (2023), a faster-learning configuration of ours (`strong`: lr 1e-3,
-observations x5) and a classical PD controller.
+observations x5), the same with integral action (`integral`: the integral of theta
+observed, issue 16), a classical PD controller, and a sensitivity grid of Table I TD3
+over the plant constants the paper does not give (`sens-I*-T*`: inertia x torque bound).
+Fig. 4 shows, as MATLAB's training plot, the episode reward, its 20-episode average and
+the episode Q0 (the critic's estimate at each episode's initial state, `EpisodeQ0`).
 
 Definitions used in every table (docs/attitude.md):
 - steady-state error of one response: mean |theta| in degrees over the last
@@ -17,8 +21,9 @@ Definitions used in every table (docs/attitude.md):
 
 Budget overrides, for tests and clusters (read in the driver, by `runs()`; the shared
 mechanism of experiments/common.py): RLCORE_ATTITUDE_BUDGET=N trains every TD3 variant for
-N episodes, =xF scales every TD3 budget by F, and =full gives every TD3 variant `seeds`
-seeds x 900 episodes (the issue's full budget, meant for `--backend ray`).
+N episodes, =xF scales every TD3 budget by F, and =full gives every TD3 variant but the
+sensitivity cells `seeds` seeds x 900 episodes (the sensitivity cells: `seeds` seeds x
+their own budget; meant for `--backend ray`).
 RLCORE_ATTITUDE_EVAL=M evaluates M initial angles instead of 100 (with N: a tiny test run).
 """
 
@@ -29,6 +34,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from envs.attitude import LaunchVehicleAttitudeCore
@@ -37,10 +43,12 @@ from experiments.common import Variant
 from experiments.report import (
     Comparison,
     Report,
+    draw_curves,
     fmt_estimate,
     moving_average,
     new_figure,
     save_figure,
+    write_csv,
 )
 from experiments.runner import ReportContext, RunResult, RunSpec
 
@@ -50,7 +58,7 @@ PAPER_BUDGET = (
     "900 episodes = 90,000 steps, 1 run, nominal actuator only "
     "(J. Cai et al. 2023: 200 episodes, 1 run, with and without actuator failure)"
 )
-DEFAULT_SEEDS = 3
+DEFAULT_SEEDS = 5  # every TD3 variant (issue 16); the sensitivity cells are capped at SENS_SEEDS
 
 ENV_ID = "rlcore/LaunchVehicleAttitude-v0"
 DT = 0.1
@@ -65,6 +73,7 @@ EVAL_SEED = 2024  # the same 100 initial angles for every run, so rows are paire
 PAPER_SS_ERROR_DEG = 0.3
 PAPER_EPISODES = 900
 CAI_EPISODES = "20-30"
+CAI_BUDGET = 200  # J. Cai et al.'s episodes per case: the budget of every variant but Table I's
 PD_GAINS = {"kp": 10.0, "kd": 5.0}  # torque = -(kp theta + kd omega), theta in rad
 
 # Table I of the paper. Exploration and target-smoothing std 0.2 are in our normalised
@@ -95,6 +104,53 @@ PAPER_CONFIG: dict[str, Any] = {
 STRONG_CONFIG: dict[str, Any] = {**PAPER_CONFIG, "actor_lr": 1e-3, "critic_lr": 1e-3}
 STRONG_ENV: dict[str, Any] = {"obs_scale": [5.0, 5.0]}
 FAILURE_ENV: dict[str, Any] = {"actuator_failure": True}  # e(t) = 0.4 + 0.6 exp(-0.3 t)
+# Integral action (issue 16): the integral of theta as a third observation (env
+# `integral_obs`), so that a constant output bias of the actor no longer leaves an offset:
+# theta = 0 is the only rest point of a policy that uses z. Settings from the probes in
+# docs/attitude.md ("Integral action").
+INTEGRAL_CONFIG: dict[str, Any] = STRONG_CONFIG
+INTEGRAL_ENV: dict[str, Any] = {
+    **STRONG_ENV,
+    "integral_obs": True,
+    "integral_scale": 5.0,
+    "offset_penalty": 0.5,
+}
+INTEGRAL_EPISODES = CAI_BUDGET  # the issue's target: <= 0.05 deg within 200 episodes
+INTEGRAL_TARGET_DEG = 0.05
+
+# Sensitivity of Table I TD3 to the two plant constants the paper does not give (issue
+# 16, item 3): inertia and torque bound as multiples of our I = 1 kg m^2, 1 N m. The
+# exploration std stays 0.2 of the torque bound (the normalised action). Fewer seeds and
+# a shorter budget than `paper`: Table I converges in ~60-80 episodes at (1, 1).
+SENS_INERTIA = (0.5, 1.0, 2.0, 5.0)
+SENS_TORQUE = (0.5, 1.0, 2.0)
+SENS_EPISODES = 120  # reduced (Table I: 900) to fit the 30-minute default; see docs/attitude.md
+SENS_SEEDS = 2
+SENS_PREFIX = "sens-"
+
+
+def sensitivity_key(inertia: float, torque: float) -> str:
+    """The variant key of one sensitivity cell, e.g. `sens-I0.5-T2`."""
+    return f"{SENS_PREFIX}I{inertia:g}-T{torque:g}"
+
+
+def _sensitivity_variants() -> dict[str, Variant]:
+    """One Table I TD3 variant per (inertia, torque bound) of the grid, nominal actuator."""
+    return {
+        sensitivity_key(i, t): Variant(
+            f"TD3, paper (Table I), I = {i:g} kg m^2, |tau| <= {t:g} N m",
+            config=PAPER_CONFIG,
+            env_kwargs={"inertia": i, "max_torque": t},
+            budget=SENS_EPISODES,
+            quick_budget=15,  # a smoke run: 5 episodes past the warm-up
+            max_seeds=SENS_SEEDS,
+            params={"inertia": i, "max_torque": t},
+            algorithm="TD3",
+            budget_unit="episodes",
+        )
+        for i in SENS_INERTIA
+        for t in SENS_TORQUE
+    }
 
 
 # Budgets in episodes of 100 steps. Order matters: the pool starts runs in this order, so
@@ -107,23 +163,37 @@ VARIANTS: dict[str, Variant] = {
         config=PAPER_CONFIG,
         budget=900,
         quick_budget=80,
-        max_seeds=2,
         **_TD3,
     ),
     "paper-failure": Variant(
         "TD3, paper (Table I), actuator failure",
         config=PAPER_CONFIG,
         env_kwargs=FAILURE_ENV,
-        budget=200,  # J. Cai et al.'s budget
+        budget=CAI_BUDGET,
         quick_budget=40,
-        max_seeds=2,
+        **_TD3,
+    ),
+    "integral": Variant(
+        "TD3, ours + integral of theta observed",
+        config=INTEGRAL_CONFIG,
+        env_kwargs=INTEGRAL_ENV,
+        budget=INTEGRAL_EPISODES,
+        quick_budget=60,
+        **_TD3,
+    ),
+    "integral-failure": Variant(
+        "TD3, ours + integral of theta observed, actuator failure",
+        config=INTEGRAL_CONFIG,
+        env_kwargs={**INTEGRAL_ENV, **FAILURE_ENV},
+        budget=INTEGRAL_EPISODES,
+        quick_budget=40,
         **_TD3,
     ),
     "strong": Variant(
         "TD3, ours (lr 1e-3, obs x5)",
         config=STRONG_CONFIG,
         env_kwargs=STRONG_ENV,
-        budget=120,
+        budget=CAI_BUDGET,
         quick_budget=60,
         **_TD3,
     ),
@@ -131,13 +201,19 @@ VARIANTS: dict[str, Variant] = {
         "TD3, ours (lr 1e-3, obs x5), actuator failure",
         config=STRONG_CONFIG,
         env_kwargs={**STRONG_ENV, **FAILURE_ENV},
-        budget=120,
+        budget=CAI_BUDGET,
         quick_budget=40,
         **_TD3,
     ),
     "pd": Variant("PD kp=10, kd=5", **_PD),
     "pd-failure": Variant("PD kp=10, kd=5, actuator failure", env_kwargs=FAILURE_ENV, **_PD),
+    **_sensitivity_variants(),
 }
+
+
+def is_sensitivity(key: str) -> bool:
+    """Whether a variant key is a cell of the inertia x torque-bound sensitivity grid."""
+    return key.startswith(SENS_PREFIX)
 
 
 def is_failure(variant: Variant) -> bool:
@@ -224,6 +300,39 @@ def eval_angles(n: int = EVAL_ANGLES) -> np.ndarray:
     return np.random.default_rng(EVAL_SEED).uniform(-20.0, 20.0, n)
 
 
+class ResetRecorder(gym.Wrapper):
+    """Keeps the first observation of each episode, for the Q0 callback (resets counts them)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.resets = 0
+        self.first_obs: np.ndarray | None = None
+
+    def reset(self, **kwargs: Any):
+        obs, info = self.env.reset(**kwargs)
+        self.resets += 1
+        self.first_obs = np.array(obs)
+        return obs, info
+
+
+class EpisodeQ0:
+    """learn() callback logging MATLAB's "Episode Q0": Q1(s0, mu(s0)), the critic's estimate
+    of the discounted return from each training episode's initial state under the actor's
+    deterministic action, evaluated at the first callback of the episode (after its first
+    step: at most one update after the reset). rlcore's agents are left unchanged."""
+
+    def __init__(self, env: ResetRecorder) -> None:
+        self.env = env
+        self.values: list[float] = []
+        self._seen = 0
+
+    def __call__(self, agent: Any) -> None:
+        if self.env.resets != self._seen and self.env.first_obs is not None:
+            self._seen = self.env.resets
+            obs0 = self.env.first_obs
+            self.values.append(float(agent.q_values(obs0, agent.act(obs0))[0]))
+
+
 # --------------------------------------------------------------------------- runs
 
 
@@ -249,9 +358,20 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
         from_state = True
         returns: list[float] = []
     else:
-        agent, trained = common.train_agent(spec, run_dir, episode_steps=EPISODE_STEPS)
+        env = ResetRecorder(common.make_env(spec.env_id, spec.env_kwargs))
+        q0 = EpisodeQ0(env)
+        agent, trained = common.train_agent(
+            spec, run_dir, episode_steps=EPISODE_STEPS, callback=q0, env=env
+        )
         metrics.update(trained)
         returns = trained["train_returns"]
+        if len(q0.values) != len(returns):
+            raise RuntimeError(
+                f"run {spec.run_id}: {len(q0.values)} episode Q0 values for {len(returns)} episodes"
+            )
+        metrics["train_q0"] = q0.values
+        rows = [{**e, "q0": q} for e, q in zip(agent.episodes, q0.values, strict=True)]
+        write_csv(Path(run_dir) / "episodes.csv", rows)  # train_agent's, with the q0 column
 
         def policy(obs: np.ndarray) -> np.ndarray:
             return agent.act(obs.astype(np.float32), deterministic=True)
@@ -276,7 +396,8 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
             "ss_p95": float(np.percentile(ss, 95)),
             "ss_max": float(ss.max()),
             "ss_within_paper": float(np.mean(ss <= PAPER_SS_ERROR_DEG)),
-            "eval_return_mean": float(ev["return"].mean()),
+            # -sum |theta| in deg, whatever the training reward (offset_penalty, rad)
+            "eval_return_mean": float(-np.abs(ev["theta_deg"]).sum(axis=1).mean()),
         }
     )
     return metrics
@@ -285,19 +406,43 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
 # --------------------------------------------------------------------------- report
 
 
+_FIG4_PANELS = ("paper", "integral")  # variants shown alone, as MATLAB's training plot
+
+
 def _fig4(path: Path, groups: dict[str, list[RunResult]]) -> Path | None:
-    """Fig. 4: episode reward and its 20-episode moving average, mean and 95% band."""
-    return common.training_curves(
-        path,
-        groups,
-        VARIANTS,
-        smooth=MA_WINDOW,
-        highlight="paper",
-        hlines={"paper: -200": CONVERGED_RETURN},
-        ylabel="episode reward (sum of -|theta| in deg)",
-        ylim=(-1500, 10),  # the warm-up's -2000s would hide the end
-        figsize=(12.0, 4.2),
-    )
+    """Fig. 4 as MATLAB's training plot: for Table I (and the integral variant, when run)
+    the episode reward, its 20-episode average (95% band over seeds) and the episode Q0;
+    last panel: the 20-episode average of every TD3 variant."""
+    trained = {
+        k: rs for k, rs in groups.items() if rs and all(r.metrics["train_returns"] for r in rs)
+    }
+    if not trained:
+        return None
+    alone = [k for k in _FIG4_PANELS if k in trained]
+    fig, axes = new_figure(1, len(alone) + 1, figsize=(5.6 * (len(alone) + 1), 4.4))
+    axes = list(np.atleast_1d(axes))
+    hline = {"paper: -200": CONVERGED_RETURN}
+    for ax, key in zip(axes, alone, strict=False):
+        rs = trained[key]
+        returns = [r.metrics["train_returns"] for r in rs]
+        draw_curves(ax, {"average reward": returns}, smooth=MA_WINDOW, raw="episode reward")
+        q0 = [r.metrics["train_q0"] for r in rs if r.metrics.get("train_q0")]
+        if q0:
+            draw_curves(ax, {"episode Q0": q0}, hlines=hline)
+        ax.set_title(f"{VARIANTS[key].label}: mean of {len(rs)} seed(s)", fontsize=9)
+    others = {
+        VARIANTS[k].label if k in VARIANTS else k: [r.metrics["train_returns"] for r in rs]
+        for k, rs in trained.items()
+    }
+    draw_curves(axes[-1], others, smooth=MA_WINDOW, hlines=hline)
+    axes[-1].set_title(f"{MA_WINDOW}-episode average, every trained variant", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("episode")
+        ax.set_ylabel("episode reward / Q0 (sum of -|theta| in deg)")
+        low, high = ax.get_ylim()
+        ax.set_ylim(max(low, -1500), min(high, 10))  # the warm-up's -2000s would hide the end
+        ax.legend(fontsize=6)
+    return save_figure(fig, path)
 
 
 def _fig5(path: Path, groups: dict[str, list[RunResult]], failure: bool) -> Path | None:
@@ -342,7 +487,12 @@ def _fig5(path: Path, groups: dict[str, list[RunResult]], failure: bool) -> Path
     return save_figure(fig, path)
 
 
-_COLOURS = {"paper": "C0", "strong": "C2", "pd": "C1"}  # one colour per controller, both cases
+_COLOURS = {
+    "paper": "C0",
+    "strong": "C2",
+    "pd": "C1",
+    "integral": "C3",
+}  # one colour per controller, both cases
 
 
 def _histogram(path: Path, groups: dict[str, list[RunResult]]) -> Path:
@@ -472,9 +622,14 @@ def _headline(groups: dict[str, list[RunResult]]) -> list[list[Any]]:
             raw = [r.metrics["episodes_to_converge"] for r in rs]
             conv = fmt_estimate([rs[0].spec.budget if c is None else c for c in raw])
             conv += " *" if any(c is None for c in raw) else ""
+        target = (
+            f"target (issue 16): <= {INTEGRAL_TARGET_DEG} deg in <= {INTEGRAL_EPISODES} episodes"
+        )
         papers = {
             "paper": "within +-0.3 deg (Fig. 5: 0.28) in 900 episodes; Cai: ~0 in 20-30",
             "paper-failure": "Cai: ~0, converged in 20-30 of 200 episodes",
+            "integral": f"{target}; Cai: ~0",
+            "integral-failure": f"{target}; Cai: ~0",
         }.get(key, "")
         rows.append(
             [
@@ -492,9 +647,62 @@ def _headline(groups: dict[str, list[RunResult]]) -> list[list[Any]]:
     return rows
 
 
+def sensitivity_grid(groups: Mapping[str, list[RunResult]]) -> list[list[Any]]:
+    """Rows (inertia, torque bound, seeds x episodes, SS error mean, episodes to converge,
+    final 20-episode average, evaluation reward) of every sensitivity cell that ran."""
+    rows = []
+    for rs in groups.values():
+        params = rs[0].spec.params
+        raw = [r.metrics["episodes_to_converge"] for r in rs]
+        budget = rs[0].spec.budget
+        conv = fmt_estimate([budget if c is None else c for c in raw])
+        missed = sum(c is None for c in raw)
+        rows.append(
+            [
+                params["inertia"],
+                params["max_torque"],
+                f"{len(rs)} x {budget}",
+                fmt_estimate([r.metrics["ss_mean"] for r in rs]),
+                conv + (f" ({missed} never)" if missed else ""),
+                fmt_estimate([r.metrics["final_ma20"] for r in rs]),
+                fmt_estimate([r.metrics["eval_return_mean"] for r in rs]),
+            ]
+        )
+    return rows
+
+
+def _sensitivity_section(doc: Report, groups: Mapping[str, list[RunResult]]) -> None:
+    doc.section(
+        "Sensitivity: inertia and torque bound (Table I TD3, nominal)",
+        f"""
+The paper gives neither I nor the torque bound; ours are 1 kg m^2 and 1 N m. Each cell
+trains Table I TD3 with I and |tau|max changed (exploration stays 0.2 of the bound) and
+reports the steady-state error over the fixed initial angles and the episodes until the
+{MA_WINDOW}-episode average stays >= {CONVERGED_RETURN:g}. The -200 level is the paper's,
+fixed in degrees: a slower plant (large I, small bound) may not reach it at all.
+""",
+    )
+    doc.table(
+        "sensitivity",
+        [
+            "inertia (kg m^2)",
+            "torque bound (N m)",
+            "seeds x episodes",
+            "SS error mean (deg)",
+            "episodes to converge",
+            "final 20-episode average",
+            "evaluation reward",
+        ],
+        sensitivity_grid(groups),
+        "Mean over seeds [95% bootstrap CI]. A seed that never converged counts as its budget.",
+    )
+
+
 def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> None:
     """Fig. 4, Fig. 5 (nominal and failure), the error histogram and the comparison tables."""
-    groups = common.group_by_variant(results, VARIANTS)
+    every = common.group_by_variant(results, VARIANTS)
+    groups = {k: rs for k, rs in every.items() if not is_sensitivity(k)}
+    sensitivity = {k: rs for k, rs in every.items() if is_sensitivity(k)}
     figs = out_dir / "figures"
     doc = Report(out_dir, context, results)
     doc.section(
@@ -512,7 +720,7 @@ initial angles drawn from U[-20, 20] deg (seed {EVAL_SEED}), the same for every 
 """,
     )
     header, budget_rows = common.budget_table(
-        groups,
+        every,
         VARIANTS,
         label_header="controller",
         extra={"actuator": lambda v: "failure" if is_failure(v) else "nominal"},
@@ -583,4 +791,6 @@ initial angles drawn from U[-20, 20] deg (seed {EVAL_SEED}), the same for every 
             "J. Cai et al. report ~0 steady-state error under failure; their model "
             "is not public, ours is documented in envs/attitude.py.",
         )
+    if sensitivity:
+        _sensitivity_section(doc, sensitivity)
     doc.write()

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from experiments import attitude
+from experiments.report import read_csv
 from experiments.runner import run_paper
 
 
@@ -56,19 +57,41 @@ def test_tiny_run_writes_report_figures_and_tables(tmp_path, monkeypatch):
         assert f"figures/{name}.png" in report
     for name in ("budget", "nominal", "failure"):
         assert (paper_dir / "tables" / f"{name}.csv").exists(), name
+    for name in ("headline", "sensitivity"):
+        assert (paper_dir / "tables" / f"{name}.csv").exists(), name
     run = paper_dir / "runs-quick" / "paper-s0"
     assert (run / "agent.pt").exists() and (run / "episodes.csv").exists()
     assert "episodes to converge" in report and "SS error" in report
+    # Fig. 4's episode Q0: one finite value per training episode, in episodes.csv too.
+    for key in ("paper", "integral-failure", "sens-I5-T0.5"):
+        episodes = read_csv(paper_dir / "runs-quick" / f"{key}-s0" / "episodes.csv")
+        assert len(episodes["q0"]) == 12 and np.all(np.isfinite(episodes["q0"])), key
+    headline = read_csv(paper_dir / "tables" / "headline.csv")
+    assert {"integral", "integral-failure"} <= set(headline["variant"])
+    assert len(read_csv(paper_dir / "tables" / "sensitivity.csv")["inertia (kg m^2)"]) == 12
 
 
 def test_default_budget_and_full_override(monkeypatch):
     monkeypatch.delenv("RLCORE_ATTITUDE_BUDGET", raising=False)
     specs = attitude.runs(quick=False, seeds=attitude.DEFAULT_SEEDS)
     by_id = {s.run_id: s for s in specs}
-    # Table I at the paper's 900 episodes (2 seeds); 292,000 TD3 steps in all.
-    assert [by_id[f"paper-s{i}"].budget for i in range(2)] == [900, 900]
-    assert "paper-s2" not in by_id
-    assert sum(s.budget for s in specs) * attitude.EPISODE_STEPS == 292_000
+    main = [s for s in specs if not attitude.is_sensitivity(s.params["variant"])]
+    # Issue 16: >= 5 seeds for every TD3 variant; Table I at the paper's 900 episodes,
+    # every other TD3 variant at Cai et al.'s 200.
+    td3 = {k for k, v in attitude.VARIANTS.items() if v.trains and not attitude.is_sensitivity(k)}
+    assert td3 == {
+        "paper",
+        "paper-failure",
+        "integral",
+        "integral-failure",
+        "strong",
+        "strong-failure",
+    }
+    for key in td3:
+        assert [by_id.get(f"{key}-s{i}") is not None for i in range(6)] == [True] * 5 + [False]
+        assert by_id[f"{key}-s0"].budget == (900 if key == "paper" else 200), key
+    assert sum(s.budget for s in main) == 5 * (900 + 5 * 200)
+    assert specs[0].run_id == "paper-s0", "the longest runs start first"
     assert by_id["paper-s0"].config["action_noise"] == 0.2
     assert by_id["paper-s0"].config["target_policy_noise"] == 0.2
     # The spec a stored run was made from: any extra field would make it stale on resume.
@@ -78,7 +101,114 @@ def test_default_budget_and_full_override(monkeypatch):
         "obs_scale": [5.0, 5.0],
         "actuator_failure": True,
     }
+    assert by_id["integral-failure-s4"].env_kwargs["integral_obs"] is True
+    assert by_id["integral-failure-s4"].env_kwargs["actuator_failure"] is True
+    assert "actuator_failure" not in by_id["integral-s0"].env_kwargs
     monkeypatch.setenv("RLCORE_ATTITUDE_BUDGET", "full")
     full = [s for s in attitude.runs(quick=False, seeds=5) if s.algorithm == "TD3"]
-    assert len(full) == 20 and {s.budget for s in full} == {900}
+    full_main = [s for s in full if not attitude.is_sensitivity(s.params["variant"])]
+    assert len(full_main) == 30 and {s.budget for s in full_main} == {900}
     assert len([s for s in attitude.runs(quick=False, seeds=5) if s.algorithm == "PD"]) == 2
+
+
+def test_sensitivity_variants_expand_over_the_grid(monkeypatch):
+    # A cell whose kwargs do not reach the env (or a missing/duplicated cell) would make
+    # the table claim a robustness it never measured.
+    monkeypatch.delenv("RLCORE_ATTITUDE_BUDGET", raising=False)
+    specs = [
+        s
+        for s in attitude.runs(quick=False, seeds=5)
+        if attitude.is_sensitivity(s.params["variant"])
+    ]
+    cells = {(s.env_kwargs["inertia"], s.env_kwargs["max_torque"]) for s in specs}
+    assert cells == {(i, t) for i in (0.5, 1.0, 2.0, 5.0) for t in (0.5, 1.0, 2.0)}
+    assert len(specs) == 12 * attitude.SENS_SEEDS
+    for s in specs:
+        assert s.algorithm == "TD3" and s.config == attitude.PAPER_CONFIG
+        assert s.budget == attitude.SENS_EPISODES and s.budget_unit == "episodes"
+        assert s.params["variant"] == attitude.sensitivity_key(*cells_of(s))
+        assert "actuator_failure" not in s.env_kwargs
+    quick = [
+        s
+        for s in attitude.runs(quick=True, seeds=1)
+        if attitude.is_sensitivity(s.params["variant"])
+    ]
+    assert len(quick) == 12 and {s.budget for s in quick} == {15}
+    monkeypatch.setenv("RLCORE_ATTITUDE_BUDGET", "7")
+    assert {s.budget for s in attitude.runs(quick=False, seeds=1)} == {0, 7}
+    # The kwargs build the plant they name.
+    core = common_env_core(specs[0])
+    assert (core.inertia, core.max_torque) == cells_of(specs[0])
+
+
+def cells_of(spec):
+    return spec.env_kwargs["inertia"], spec.env_kwargs["max_torque"]
+
+
+def common_env_core(spec):
+    from experiments import common
+
+    return common.make_env(spec.env_id, spec.env_kwargs).unwrapped.core
+
+
+def test_sensitivity_grid_rows_from_results():
+    from experiments.runner import RunResult, RunSpec
+
+    def result(i, t, seed, ss, conv):
+        spec = RunSpec(
+            run_id=f"{attitude.sensitivity_key(i, t)}-s{seed}",
+            algorithm="TD3",
+            env_id=attitude.ENV_ID,
+            seed=seed,
+            budget=200,
+            budget_unit="episodes",
+            params={"variant": attitude.sensitivity_key(i, t), "inertia": i, "max_torque": t},
+        )
+        metrics = {
+            "ss_mean": ss,
+            "episodes_to_converge": conv,
+            "final_ma20": -50.0,
+            "eval_return_mean": -60.0,
+        }
+        return RunResult(spec=spec, run_dir=None, metrics=metrics, wall_time_s=1.0)
+
+    groups = {
+        "sens-I5-T0.5": [result(5.0, 0.5, 0, 0.2, None), result(5.0, 0.5, 1, 0.4, 100)],
+    }
+    (row,) = attitude.sensitivity_grid(groups)
+    assert row[:3] == [5.0, 0.5, "2 x 200"]
+    assert row[3].startswith("0.3")  # mean of 0.2 and 0.4
+    assert row[4].startswith("150") and "1 never" in row[4]  # the missed seed counts as 200
+
+
+def test_episode_q0_is_the_critic_at_each_episodes_initial_state():
+    # MATLAB's "Episode Q0": Q(s0, mu(s0)) once per episode. Taking it at another state
+    # (e.g. the previous episode's last), skipping episodes or logging once per step
+    # would all break this comparison.
+    import gymnasium as gym
+
+    from experiments import common
+    from rlcore import TD3
+
+    class AllResets(gym.Wrapper):
+        def __init__(self, env):
+            super().__init__(env)
+            self.first = []
+
+        def reset(self, **kwargs):
+            obs, info = self.env.reset(**kwargs)
+            self.first.append(np.array(obs))
+            return obs, info
+
+    inner = AllResets(common.make_env(attitude.ENV_ID, {"integral_obs": True}))
+    env = attitude.ResetRecorder(inner)
+    q0 = attitude.EpisodeQ0(env)
+    # No update within the 300 steps (learning_starts above them): the critic is fixed,
+    # so Q0 recomputed now must equal what was logged at each episode's start.
+    agent = TD3(env, seed=0, actor_hidden=[8], critic_hidden=[8], learning_starts=10_000)
+    agent.learn(300, callback=q0)
+    assert len(agent.episodes) == 3 and len(inner.first) == 3 and len(q0.values) == 3
+    starts = np.stack(inner.first)
+    assert len({float(s[0]) for s in starts}) == 3, "three different initial angles"
+    expected = agent.q_values(starts, agent.act(starts))
+    np.testing.assert_allclose(q0.values, expected, rtol=1e-6)
