@@ -38,11 +38,18 @@ def resolve_device(device: str | torch.device) -> torch.device:
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     try:
-        return torch.device(device)
+        resolved = torch.device(device)
     except RuntimeError as err:
         raise ValueError(
             f"device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got {device!r}"
         ) from err
+    if resolved.type == "cuda" and not torch.cuda.is_available():
+        # else torch fails later, deep inside ("Cannot get CUDA generator without ATen_cuda")
+        raise ValueError(
+            f"device={device!r}: CUDA is not available (torch {torch.__version__}, "
+            f"CUDA build: {torch.version.cuda or 'none'}); use device='cpu' or 'auto'"
+        )
+    return resolved
 
 
 def is_image_space(space: gym.Space) -> bool:
@@ -215,6 +222,12 @@ class Agent:
             raise ValueError(
                 f"{self.algorithm}.act: observation shape {obs.shape} does not match "
                 f"{self.observation_space.shape} (or a batch of it)"
+            )
+        if batch.dtype.kind == "f" and not np.isfinite(batch).all():
+            # a NaN observation would give NaN actions silently
+            raise ValueError(
+                f"{self.algorithm}.act: observation contains NaN or Inf at "
+                f"{np.argwhere(~np.isfinite(batch))[0].tolist()} (batch index, element)"
             )
         with torch.no_grad():
             actions = self._predict(self.obs_to_tensor(batch), deterministic).cpu().numpy()
