@@ -64,6 +64,12 @@ STAGE3_ROTATION_RATE = 0.2
 # test-mode list (7.86 m vs 7.73; on the DQN list, 11.31), so that is ours ("dqn" offers
 # the other through RLCORE_ROBONAV_STAGE4_GOALS).
 STAGE4_GOALS_ENV = "RLCORE_ROBONAV_STAGE4_GOALS"
+# Stage 4 training draws a fresh goal at every reset (the env's `goal_on_reset="new"`). With
+# ROBOTIS' rule (keep the goal after a collision; the first goal is (0.6, 0)), that first
+# goal lies behind the inner wall at x = 0.2 as seen from the stage-4 spawn (-0.7, 0), every
+# env retries it after each crash, and in our budget no run ever reached a goal: 0/10 paper
+# trials for DDPG and stacked TD3 over 120k steps (first default run, docs/robonav.md).
+STAGE4_TRAINING_GOALS = "new"
 STAGE4_GOALS = "ddpg_test"
 METHODS = ("dqn", "ddpg", "td3", "td3_stack", "move_base")
 METHOD_LABEL = {
@@ -156,6 +162,8 @@ def _variant(stage: int, method: str) -> Variant:
         "td3_stack": ("TD3", TD3_CONFIG, "continuous"),
     }[method]
     env_kwargs: dict[str, Any] = {"action_type": action_type, **scene}
+    if stage == 4:
+        env_kwargs["goal_on_reset"] = STAGE4_TRAINING_GOALS
     if method == "td3_stack":
         env_kwargs["frame_stack"] = 3
     paper = "1e5-1e6 steps, 1 run" if method in ("dqn", "ddpg") else "(not in the paper)"
