@@ -106,50 +106,64 @@ STRONG_ENV: dict[str, Any] = {"obs_scale": [5.0, 5.0]}
 FAILURE_ENV: dict[str, Any] = {"actuator_failure": True}  # e(t) = 0.4 + 0.6 exp(-0.3 t)
 # Integral action (issue 16): the integral of theta as a third observation (env
 # `integral_obs`), so that a constant output bias of the actor no longer leaves an offset:
-# theta = 0 is the only rest point of a policy that uses z. Settings from the probes in
-# docs/attitude.md ("Integral action").
+# theta = 0 is the only rest point of a policy that uses z. The integrand is clamped to
+# +-1 deg (anti-windup: the transient's large angles would otherwise fill z, whose slow
+# decay then leaves an angle-dependent error) and z is observed x20 (the residual offsets
+# it must hold are ~0.1 deg s). Chosen by the probes in docs/attitude.md ("Integral
+# action"); the offset penalty probed there did not help and is off.
 INTEGRAL_CONFIG: dict[str, Any] = STRONG_CONFIG
 INTEGRAL_ENV: dict[str, Any] = {
     **STRONG_ENV,
     "integral_obs": True,
-    "integral_scale": 5.0,
-    "offset_penalty": 0.5,
+    "integral_scale": 20.0,
+    "integral_clip_deg": 1.0,
 }
 INTEGRAL_EPISODES = CAI_BUDGET  # the issue's target: <= 0.05 deg within 200 episodes
 INTEGRAL_TARGET_DEG = 0.05
 
 # Sensitivity of Table I TD3 to the two plant constants the paper does not give (issue
-# 16, item 3): inertia and torque bound as multiples of our I = 1 kg m^2, 1 N m. The
-# exploration std stays 0.2 of the torque bound (the normalised action). Fewer seeds and
-# a shorter budget than `paper`: Table I converges in ~60-80 episodes at (1, 1).
+# 16, item 3): inertia x torque bound. The MDP depends on them only through the control
+# authority b = max_torque / inertia (theta'' = b a for the normalised action a; reward,
+# observations and exploration do not see I or the bound apart), so the grid's 12 cells
+# are 8 distinct experiments: each authority is trained once (I = 1, max_torque = b) and
+# reported in every cell it stands for (`sensitivity_cells`). Fewer seeds and a shorter
+# budget than `paper`: Table I converges in ~60-80 episodes at b = 1.
 SENS_INERTIA = (0.5, 1.0, 2.0, 5.0)
 SENS_TORQUE = (0.5, 1.0, 2.0)
-SENS_EPISODES = 120  # reduced (Table I: 900) to fit the 30-minute default; see docs/attitude.md
+SENS_EPISODES = 150  # reduced (Table I: 900) to fit the 30-minute default; see docs/attitude.md
 SENS_SEEDS = 2
 SENS_PREFIX = "sens-"
 
 
-def sensitivity_key(inertia: float, torque: float) -> str:
-    """The variant key of one sensitivity cell, e.g. `sens-I0.5-T2`."""
-    return f"{SENS_PREFIX}I{inertia:g}-T{torque:g}"
+def sensitivity_cells() -> dict[float, list[tuple[float, float]]]:
+    """Each distinct authority b = torque / inertia of the grid, with its (inertia, torque) cells."""
+    cells: dict[float, list[tuple[float, float]]] = {}
+    for i in SENS_INERTIA:
+        for t in SENS_TORQUE:
+            cells.setdefault(round(t / i, 12), []).append((i, t))
+    return dict(sorted(cells.items()))
+
+
+def sensitivity_key(authority: float) -> str:
+    """The variant key of one authority of the grid, e.g. `sens-b0.25`."""
+    return f"{SENS_PREFIX}b{authority:g}"
 
 
 def _sensitivity_variants() -> dict[str, Variant]:
-    """One Table I TD3 variant per (inertia, torque bound) of the grid, nominal actuator."""
+    """One Table I TD3 variant per distinct authority of the grid, nominal actuator."""
     return {
-        sensitivity_key(i, t): Variant(
-            f"TD3, paper (Table I), I = {i:g} kg m^2, |tau| <= {t:g} N m",
+        sensitivity_key(b): Variant(
+            f"TD3, paper (Table I), max_torque / I = {b:g} rad/s^2",
             config=PAPER_CONFIG,
-            env_kwargs={"inertia": i, "max_torque": t},
+            env_kwargs={"inertia": 1.0, "max_torque": b},
             budget=SENS_EPISODES,
             quick_budget=15,  # a smoke run: 5 episodes past the warm-up
             max_seeds=SENS_SEEDS,
-            params={"inertia": i, "max_torque": t},
+            params={"authority": b},
             algorithm="TD3",
             budget_unit="episodes",
         )
-        for i in SENS_INERTIA
-        for t in SENS_TORQUE
+        for b in sensitivity_cells()
     }
 
 
@@ -422,19 +436,22 @@ def _fig4(path: Path, groups: dict[str, list[RunResult]]) -> Path | None:
     fig, axes = new_figure(1, len(alone) + 1, figsize=(5.6 * (len(alone) + 1), 4.4))
     axes = list(np.atleast_1d(axes))
     hline = {"paper: -200": CONVERGED_RETURN}
+    x = np.arange(
+        1, max(len(r.metrics["train_returns"]) for rs in trained.values() for r in rs) + 1
+    )
     for ax, key in zip(axes, alone, strict=False):
         rs = trained[key]
         returns = [r.metrics["train_returns"] for r in rs]
-        draw_curves(ax, {"average reward": returns}, smooth=MA_WINDOW, raw="episode reward")
+        draw_curves(ax, {"average reward": returns}, x=x, smooth=MA_WINDOW, raw="episode reward")
         q0 = [r.metrics["train_q0"] for r in rs if r.metrics.get("train_q0")]
         if q0:
-            draw_curves(ax, {"episode Q0": q0}, hlines=hline)
+            draw_curves(ax, {"episode Q0": q0}, x=x, hlines=hline)
         ax.set_title(f"{VARIANTS[key].label}: mean of {len(rs)} seed(s)", fontsize=9)
     others = {
         VARIANTS[k].label if k in VARIANTS else k: [r.metrics["train_returns"] for r in rs]
         for k, rs in trained.items()
     }
-    draw_curves(axes[-1], others, smooth=MA_WINDOW, hlines=hline)
+    draw_curves(axes[-1], others, x=x, smooth=MA_WINDOW, hlines=hline)
     axes[-1].set_title(f"{MA_WINDOW}-episode average, every trained variant", fontsize=9)
     for ax in axes:
         ax.set_xlabel("episode")
@@ -648,38 +665,40 @@ def _headline(groups: dict[str, list[RunResult]]) -> list[list[Any]]:
 
 
 def sensitivity_grid(groups: Mapping[str, list[RunResult]]) -> list[list[Any]]:
-    """Rows (inertia, torque bound, seeds x episodes, SS error mean, episodes to converge,
-    final 20-episode average, evaluation reward) of every sensitivity cell that ran."""
+    """Rows (inertia, torque bound, authority, seeds x episodes, SS error mean, episodes to
+    converge, final 20-episode average, evaluation reward), one per grid cell whose
+    authority ran, by inertia then torque."""
+    by_authority = {rs[0].spec.params["authority"]: rs for rs in groups.values()}
     rows = []
-    for rs in groups.values():
-        params = rs[0].spec.params
+    for b, cells in sensitivity_cells().items():
+        rs = by_authority.get(b)
+        if rs is None:
+            continue
         raw = [r.metrics["episodes_to_converge"] for r in rs]
         budget = rs[0].spec.budget
         conv = fmt_estimate([budget if c is None else c for c in raw])
         missed = sum(c is None for c in raw)
-        rows.append(
-            [
-                params["inertia"],
-                params["max_torque"],
-                f"{len(rs)} x {budget}",
-                fmt_estimate([r.metrics["ss_mean"] for r in rs]),
-                conv + (f" ({missed} never)" if missed else ""),
-                fmt_estimate([r.metrics["final_ma20"] for r in rs]),
-                fmt_estimate([r.metrics["eval_return_mean"] for r in rs]),
-            ]
-        )
-    return rows
+        stats = [
+            f"{len(rs)} x {budget}",
+            fmt_estimate([r.metrics["ss_mean"] for r in rs]),
+            conv + (f" ({missed} never)" if missed else ""),
+            fmt_estimate([r.metrics["final_ma20"] for r in rs]),
+            fmt_estimate([r.metrics["eval_return_mean"] for r in rs]),
+        ]
+        rows += [[i, t, b, *stats] for i, t in cells]
+    return sorted(rows, key=lambda row: (row[0], row[1]))
 
 
 def _sensitivity_section(doc: Report, groups: Mapping[str, list[RunResult]]) -> None:
     doc.section(
         "Sensitivity: inertia and torque bound (Table I TD3, nominal)",
         f"""
-The paper gives neither I nor the torque bound; ours are 1 kg m^2 and 1 N m. Each cell
-trains Table I TD3 with I and |tau|max changed (exploration stays 0.2 of the bound) and
-reports the steady-state error over the fixed initial angles and the episodes until the
-{MA_WINDOW}-episode average stays >= {CONVERGED_RETURN:g}. The -200 level is the paper's,
-fixed in degrees: a slower plant (large I, small bound) may not reach it at all.
+The paper gives neither I nor the torque bound; ours are 1 kg m^2 and 1 N m. The MDP
+depends on them only through the authority b = max_torque / I (theta'' = b a for the
+normalised action a), so each distinct b of the grid is trained once and shown in every
+cell it stands for. Per cell: the steady-state error over the fixed initial angles and
+the episodes until the {MA_WINDOW}-episode average stays >= {CONVERGED_RETURN:g}. The -200
+level is the paper's, fixed in degrees: a slower plant (small b) may not reach it at all.
 """,
     )
     doc.table(
@@ -687,6 +706,7 @@ fixed in degrees: a slower plant (large I, small bound) may not reach it at all.
         [
             "inertia (kg m^2)",
             "torque bound (N m)",
+            "authority (rad/s^2)",
             "seeds x episodes",
             "SS error mean (deg)",
             "episodes to converge",

@@ -63,7 +63,7 @@ def test_tiny_run_writes_report_figures_and_tables(tmp_path, monkeypatch):
     assert (run / "agent.pt").exists() and (run / "episodes.csv").exists()
     assert "episodes to converge" in report and "SS error" in report
     # Fig. 4's episode Q0: one finite value per training episode, in episodes.csv too.
-    for key in ("paper", "integral-failure", "sens-I5-T0.5"):
+    for key in ("paper", "integral-failure", "sens-b0.1"):
         episodes = read_csv(paper_dir / "runs-quick" / f"{key}-s0" / "episodes.csv")
         assert len(episodes["q0"]) == 12 and np.all(np.isfinite(episodes["q0"])), key
     headline = read_csv(paper_dir / "tables" / "headline.csv")
@@ -112,57 +112,66 @@ def test_default_budget_and_full_override(monkeypatch):
 
 
 def test_sensitivity_variants_expand_over_the_grid(monkeypatch):
-    # A cell whose kwargs do not reach the env (or a missing/duplicated cell) would make
-    # the table claim a robustness it never measured.
+    # A cell whose authority is not trained (or trained at the wrong one), or a
+    # missing/duplicated run, would make the table claim a robustness it never measured.
     monkeypatch.delenv("RLCORE_ATTITUDE_BUDGET", raising=False)
+    cells = attitude.sensitivity_cells()
+    grid = [c for cs in cells.values() for c in cs]
+    assert sorted(grid) == [(i, t) for i in (0.5, 1.0, 2.0, 5.0) for t in (0.5, 1.0, 2.0)]
+    assert sorted(cells) == [0.1, 0.2, 0.25, 0.4, 0.5, 1.0, 2.0, 4.0]
+    assert all(b == pytest.approx(t / i) for b, cs in cells.items() for i, t in cs)
     specs = [
         s
         for s in attitude.runs(quick=False, seeds=5)
         if attitude.is_sensitivity(s.params["variant"])
     ]
-    cells = {(s.env_kwargs["inertia"], s.env_kwargs["max_torque"]) for s in specs}
-    assert cells == {(i, t) for i in (0.5, 1.0, 2.0, 5.0) for t in (0.5, 1.0, 2.0)}
-    assert len(specs) == 12 * attitude.SENS_SEEDS
+    assert len(specs) == 8 * attitude.SENS_SEEDS
     for s in specs:
         assert s.algorithm == "TD3" and s.config == attitude.PAPER_CONFIG
         assert s.budget == attitude.SENS_EPISODES and s.budget_unit == "episodes"
-        assert s.params["variant"] == attitude.sensitivity_key(*cells_of(s))
-        assert "actuator_failure" not in s.env_kwargs
+        assert s.env_kwargs == {"inertia": 1.0, "max_torque": s.params["authority"]}
+        assert s.params["variant"] == attitude.sensitivity_key(s.params["authority"])
     quick = [
         s
         for s in attitude.runs(quick=True, seeds=1)
         if attitude.is_sensitivity(s.params["variant"])
     ]
-    assert len(quick) == 12 and {s.budget for s in quick} == {15}
+    assert len(quick) == 8 and {s.budget for s in quick} == {15}
     monkeypatch.setenv("RLCORE_ATTITUDE_BUDGET", "7")
     assert {s.budget for s in attitude.runs(quick=False, seeds=1)} == {0, 7}
-    # The kwargs build the plant they name.
-    core = common_env_core(specs[0])
-    assert (core.inertia, core.max_torque) == cells_of(specs[0])
 
 
-def cells_of(spec):
-    return spec.env_kwargs["inertia"], spec.env_kwargs["max_torque"]
+def test_plant_depends_on_inertia_and_torque_only_through_their_ratio():
+    # The premise of running each authority once: (I, T) and (2 I, 2 T) give the same
+    # observations and rewards for the same actions (the grid's equal-ratio cells).
+    import gymnasium as gym
 
-
-def common_env_core(spec):
-    from experiments import common
-
-    return common.make_env(spec.env_id, spec.env_kwargs).unwrapped.core
+    actions = np.random.default_rng(0).uniform(-1, 1, (100, 1)).astype(np.float32)
+    runs = []
+    for inertia, torque in ((1.0, 0.5), (2.0, 1.0), (0.5, 0.25)):
+        env = gym.make(attitude.ENV_ID, inertia=inertia, max_torque=torque)
+        obs, _ = env.reset(seed=3)
+        trace = [obs]
+        for a in actions:
+            obs, r, *_ = env.step(a)
+            trace.append(np.append(obs, r))
+        runs.append(np.concatenate(trace))
+    np.testing.assert_allclose(runs[1], runs[0], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(runs[2], runs[0], rtol=1e-6, atol=1e-9)
 
 
 def test_sensitivity_grid_rows_from_results():
     from experiments.runner import RunResult, RunSpec
 
-    def result(i, t, seed, ss, conv):
+    def result(b, seed, ss, conv):
         spec = RunSpec(
-            run_id=f"{attitude.sensitivity_key(i, t)}-s{seed}",
+            run_id=f"{attitude.sensitivity_key(b)}-s{seed}",
             algorithm="TD3",
             env_id=attitude.ENV_ID,
             seed=seed,
             budget=200,
             budget_unit="episodes",
-            params={"variant": attitude.sensitivity_key(i, t), "inertia": i, "max_torque": t},
+            params={"variant": attitude.sensitivity_key(b), "authority": b},
         )
         metrics = {
             "ss_mean": ss,
@@ -172,13 +181,13 @@ def test_sensitivity_grid_rows_from_results():
         }
         return RunResult(spec=spec, run_dir=None, metrics=metrics, wall_time_s=1.0)
 
-    groups = {
-        "sens-I5-T0.5": [result(5.0, 0.5, 0, 0.2, None), result(5.0, 0.5, 1, 0.4, 100)],
-    }
-    (row,) = attitude.sensitivity_grid(groups)
-    assert row[:3] == [5.0, 0.5, "2 x 200"]
-    assert row[3].startswith("0.3")  # mean of 0.2 and 0.4
-    assert row[4].startswith("150") and "1 never" in row[4]  # the missed seed counts as 200
+    groups = {"sens-b1": [result(1.0, 0, 0.2, None), result(1.0, 1, 0.4, 100)]}
+    rows = attitude.sensitivity_grid(groups)
+    # b = 1 stands for three cells of the grid: (0.5, 0.5), (1, 1), (2, 2).
+    assert [row[:3] for row in rows] == [[0.5, 0.5, 1.0], [1.0, 1.0, 1.0], [2.0, 2.0, 1.0]]
+    assert rows[0][3] == "2 x 200"
+    assert rows[0][4].startswith("0.3")  # mean of 0.2 and 0.4
+    assert rows[0][5].startswith("150") and "1 never" in rows[0][5]  # the missed seed counts as 200
 
 
 def test_episode_q0_is_the_critic_at_each_episodes_initial_state():
