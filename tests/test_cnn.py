@@ -1,5 +1,7 @@
 """The image nets of rlcore/nn.py and DDPG/TD3 on DynamicObstacle-v0 images."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -107,3 +109,24 @@ def test_agents_build_the_cnn_and_learn_on_images(cls):
     assert np.isfinite(row["critic_loss"]) and np.isfinite(row["q_mean"])
     actions = agent.act(obs)
     assert actions.shape == (2, 2) and np.all(np.abs(actions) <= 1)
+
+
+def test_checkpoint_with_the_image_buffer_round_trips(tmp_path):
+    """Bug caught: the ImageReplayBuffer's state missing from (or not loadable by) the
+    tensor-only checkpoint: after load the buffer serves the same samples."""
+
+    def make():
+        return gym.make_vec(
+            "rlcore/DynamicObstacle-v0", num_envs=2, vectorization_mode="vector_entry_point"
+        )
+
+    agent = DDPG(make(), seed=0, batch_size=8, buffer_size=300, learning_starts=16,
+                 actor_hidden=(32, 32), critic_hidden=(32, 32))  # fmt: skip
+    agent.learn(40)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # saved mid-episode: fine for the buffer's state
+        agent.save(tmp_path / "a.pt", include_buffer=True)
+    loaded = DDPG.load(tmp_path / "a.pt", env=make())
+    assert isinstance(loaded.buffer, ImageReplayBuffer) and len(loaded.buffer) == 40
+    for x, y in zip(agent.buffer.sample(8), loaded.buffer.sample(8), strict=True):
+        torch.testing.assert_close(x, y)
