@@ -1,0 +1,135 @@
+"""The misuse catalogue of docs/misuse.md: one test per row, each with the exact error.
+
+Bug caught by each: the wrong use failing later, elsewhere, or silently (NaN actions from a
+NaN observation, a torch-internal message for device="cuda", a pickle message for a file
+that is not a checkpoint)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import envs  # noqa: F401  (registers the rlcore/... ids)
+import rlcore
+from rlcore import DQN, TD3
+from rlcore.checkpoint import CheckpointError
+from rlcore.rollout import make_env
+
+
+def _dqn():
+    return DQN(gym.make("CartPole-v1"), seed=0, buffer_size=10, batch_size=4)
+
+
+@pytest.fixture(scope="module")
+def dqn_file(tmp_path_factory):
+    return _dqn().save(tmp_path_factory.mktemp("ckpt") / "dqn.pt")
+
+
+def test_wrong_action_space():
+    with pytest.raises(TypeError, match=r"DQN needs a Discrete action space, got Box"):
+        DQN(gym.make("Pendulum-v1"))
+
+
+def test_bad_config_value():
+    with pytest.raises(
+        ValueError, match=r"DQNConfig\.gamma must be a number in \[0\.0, 1\.0\], got 1\.5"
+    ):
+        DQN(gym.make("CartPole-v1"), gamma=1.5)
+
+
+def test_unknown_config_field():
+    with pytest.raises(
+        TypeError, match=r"DQNConfig has no field\(s\) \['learning_rat'\]; valid fields"
+    ):
+        DQN(gym.make("CartPole-v1"), learning_rat=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "message"),
+    [
+        ("rlcore/LQR-v0", r"LQRCore: action contains NaN"),
+        ("rlcore/LaunchVehicleAttitude-v0", r"LaunchVehicleAttitudeCore: action contains NaN"),
+        ("rlcore/RoboNav-Stage1-v0", r"RoboNavCore: discrete actions must be integers"),
+    ],
+)
+def test_nan_action_to_an_env(env_id, message):
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    space = env.action_space
+    action = np.full(space.shape, np.nan, np.float32) if space.shape else np.nan
+    with pytest.raises(ValueError, match=message):
+        env.step(action)
+
+
+def test_nan_observation_to_act():
+    with pytest.raises(ValueError, match=r"DQN\.act: observation contains NaN or Inf at \[0, 1\]"):
+        _dqn().act(np.array([0.0, np.nan, 0.0, 0.0], np.float32))
+
+
+def test_inf_observation_batch_to_act():
+    obs = np.zeros((3, 3), np.float32)
+    obs[2, 0] = np.inf
+    agent = TD3(gym.make("Pendulum-v1"), seed=0, buffer_size=10, batch_size=4)
+    with pytest.raises(ValueError, match=r"TD3\.act: observation contains NaN or Inf at \[2, 0\]"):
+        agent.act(obs)
+
+
+def test_truncated_checkpoint(dqn_file, tmp_path):
+    data = dqn_file.read_bytes()
+    bad = tmp_path / "truncated.pt"
+    bad.write_bytes(data[: len(data) // 2])
+    with pytest.raises(
+        CheckpointError,
+        match=r"truncated\.pt: not a readable checkpoint \(truncated or corrupt\?\)",
+    ):
+        rlcore.load(bad)
+
+
+def test_torch_file_that_is_not_a_checkpoint(tmp_path):
+    path = tmp_path / "weights.pt"
+    torch.save({"weight": torch.zeros(2)}, path)
+    with pytest.raises(
+        CheckpointError,
+        match=r"weights\.pt: not an rlcore checkpoint \(no 'rlcore-checkpoint' header\)",
+    ):
+        rlcore.load(path)
+
+
+def test_file_that_is_not_a_checkpoint_at_all(tmp_path):
+    path = tmp_path / "notes.txt"
+    path.write_text("hello")
+    with pytest.raises(
+        CheckpointError,
+        match=r"notes\.txt: not an rlcore checkpoint \(not a file written by torch\.save\)",
+    ):
+        rlcore.load(path)
+
+
+def test_missing_checkpoint(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"checkpoint not found: .*nothing\.pt"):
+        rlcore.load(tmp_path / "nothing.pt")
+
+
+def test_checkpoint_of_another_algorithm(dqn_file):
+    with pytest.raises(CheckpointError, match=r"dqn\.pt: holds a DQN agent, cannot load it as TD3"):
+        TD3.load(dqn_file)
+
+
+def test_env_id_from_a_module_path():
+    with pytest.raises(
+        gym.error.NameNotFound, match=r"Environment `envs\.toy\.LQRCore` doesn't exist"
+    ):
+        make_env("envs.toy.LQRCore")
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a build or machine without CUDA")
+def test_cuda_device_without_cuda():
+    with pytest.raises(ValueError, match=r"device='cuda': CUDA is not available"):
+        DQN(gym.make("CartPole-v1"), device="cuda")
+
+
+def test_unknown_device_string():
+    with pytest.raises(
+        ValueError, match=r"device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got 'gpu'"
+    ):
+        DQN(gym.make("CartPole-v1"), device="gpu")
