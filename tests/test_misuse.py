@@ -119,6 +119,10 @@ def test_env_id_from_a_module_path():
     with pytest.raises(
         gym.error.NameNotFound, match=r"Environment `envs\.toy\.LQRCore` doesn't exist"
     ):
+        DQN("envs.toy.LQRCore")
+    with pytest.raises(
+        gym.error.NameNotFound, match=r"Environment `envs\.toy\.LQRCore` doesn't exist"
+    ):
         make_env("envs.toy.LQRCore")
 
 
