@@ -119,7 +119,7 @@ class LaunchVehicleAttitudeCore(BatchedCore):
             raise ValueError(
                 "offset_penalty penalises the integral of theta: set integral_obs=True"
             )
-        if inertia <= 0 or max_torque <= 0 or dt <= 0:
+        if not (inertia > 0 and max_torque > 0 and dt > 0):  # NaN fails too
             raise ValueError(
                 f"inertia, max_torque and dt must be positive, got {inertia}, {max_torque}, {dt}"
             )

@@ -324,6 +324,11 @@ class LQRCore(BatchedCore):
                 f"inconsistent shapes A{self.A.shape} B{self.B.shape} Q{self.Q.shape} R{self.R.shape}"
             )
         self.state_dim, self.action_dim = d, m
+        if not (action_bound > 0 and state_bound > 0 and 0 <= init_bound <= state_bound):
+            raise ValueError(
+                "LQRCore needs action_bound > 0, state_bound > 0 and 0 <= init_bound <= "
+                f"state_bound, got {action_bound}, {state_bound}, {init_bound}"
+            )
         self.init_bound = float(init_bound)
         self.action_bound = float(action_bound)
         self.state_bound = float(state_bound)
