@@ -5,7 +5,13 @@ import os
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import torch
+from hypothesis import settings
 
 import envs  # noqa: F401  (registers rlcore/* ids)
 
 torch.set_num_threads(1)
+
+# Hypothesis: the same examples on every run and machine (no random seed, no example
+# database carried between runs), so a CI failure reproduces locally.
+settings.register_profile("rlcore", derandomize=True, database=None)
+settings.load_profile("rlcore")
