@@ -171,11 +171,15 @@ def test_save_load_round_trip(cls, tmp_path):
 
 
 def test_target_networks_keep_their_lag(tmp_path):
+    """Bug caught: targets that never move (they would still differ from the online net)
+    or that track it exactly, and a load that does not restore them."""
     agent = make(TD3)
+    initial = torch.cat([p.flatten() for p in agent.critic_target.parameters()]).clone()
     agent.learn(300)
     online = torch.cat([p.flatten() for p in agent.critic.parameters()])
     target = torch.cat([p.flatten() for p in agent.critic_target.parameters()])
     assert not torch.equal(online, target)
+    assert not torch.equal(target, initial)  # the targets did move
     loaded = TD3.load(agent.save(tmp_path / "a.pt"))
     assert torch.equal(target, torch.cat([p.flatten() for p in loaded.critic_target.parameters()]))
 
