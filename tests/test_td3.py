@@ -190,11 +190,15 @@ def test_lqr_cost_close_to_riccati_optimum(cls):
     gain = env.unwrapped.core.optimal_gain(0.99)
     optimum = -evaluate(LinearPolicy(gain), gym.make("rlcore/LQR-v0"), 50, seed=123).mean
     learned = -evaluate(agent, gym.make("rlcore/LQR-v0"), 50, seed=123).mean
-    assert learned <= 1.5 * optimum, f"cost {learned:.3f} vs Riccati optimum {optimum:.3f}"
+    # Measured (seeds 0, 1, 2, learn(10_000) as below): TD3 1.22, 1.26, 1.20 x the
+    # optimum, DDPG 1.18, 1.16, 1.36; this seed-0 test asserts 1.3 (was 1.5, which passed
+    # gains 0.4-1.9x the optimal one).
+    assert learned <= 1.3 * optimum, f"cost {learned:.3f} vs Riccati optimum {optimum:.3f}"
     states = np.array([[-0.8], [-0.3], [0.3], [0.8]], np.float32)
-    # Within 0.15 (7.5% of the action range) of -Kx; the edge states x = +-0.8 are rare in
-    # the data, since every episode decays towards 0.
-    np.testing.assert_allclose(agent.act(states), -states @ gain.T, atol=0.15)
+    # Within 0.12 (6% of the action range) of -Kx; the edge states x = +-0.8 are rare in
+    # the data, since every episode decays towards 0. Measured at seed 0: TD3 0.041,
+    # DDPG 0.081 (seeds 1, 2: TD3 0.085, 0.049; DDPG 0.18, 0.049).
+    np.testing.assert_allclose(agent.act(states), -states @ gain.T, atol=0.12)
 
 
 @pytest.mark.slow
