@@ -192,7 +192,7 @@ VARIANTS: dict[str, Variant] = {
         config=INTEGRAL_CONFIG,
         env_kwargs=INTEGRAL_ENV,
         budget=INTEGRAL_EPISODES,
-        quick_budget=60,
+        quick_budget=40,
         **_TD3,
     ),
     "integral-failure": Variant(
