@@ -111,3 +111,17 @@ def test_lidar_noise_and_clipping():
     assert diff.std() == pytest.approx(LIDAR_NOISE, rel=0.15)
     assert abs(diff.mean()) < 0.2 * LIDAR_NOISE
     assert noisy.scan(0).shape == clean.shape
+
+
+@pytest.mark.parametrize("stage", [2, 3, 4])
+def test_min_range_features_are_the_scan_minimum_and_its_beam(stage):
+    """Bug caught: the min-range feature taken from the noise-free ranges, from the previous
+    scan, or its beam index off by one (stages 2-4 append [min range, beam index])."""
+    env = gym.make(f"rlcore/RoboNav-Stage{stage}-v0")
+    env.reset(seed=1)
+    for action in (1, 0, 3):
+        obs, *_ = env.step(action)
+        scan = env.unwrapped.core.scan(0)
+        np.testing.assert_array_equal(obs[: len(scan)], scan)
+        assert obs[-2] == pytest.approx(scan.min())
+        assert obs[-1] == scan.argmin()
