@@ -23,6 +23,7 @@ ENV_IDS = [
     "rlcore/RoboNav-Stage3-v0",
     "rlcore/RoboNav-Stage4-v0",
     "rlcore/SoccerNav-v0",
+    "rlcore/DynamicObstacle-v0",
 ]
 FUZZ = settings(
     derandomize=True,
