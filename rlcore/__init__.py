@@ -18,6 +18,7 @@ _EXPORTS = {
     "REINFORCE": "rlcore.reinforce",
     "TD3": "rlcore.td3",
     "CheckpointError": "rlcore.checkpoint",
+    "DivergenceError": "rlcore.guard",
     "DDPGConfig": "rlcore.config",
     "DQNConfig": "rlcore.config",
     "REINFORCEConfig": "rlcore.config",
@@ -36,6 +37,7 @@ if TYPE_CHECKING:
     from rlcore.ddpg import DDPG
     from rlcore.dqn import DQN
     from rlcore.evaluation import EvalResult, evaluate
+    from rlcore.guard import DivergenceError
     from rlcore.reinforce import REINFORCE
     from rlcore.targets import hard_update, soft_update
     from rlcore.td3 import TD3
@@ -74,6 +76,7 @@ __all__ = [
     "CheckpointError",
     "DDPGConfig",
     "DQNConfig",
+    "DivergenceError",
     "EvalResult",
     "REINFORCEConfig",
     "ReplayBuffer",

@@ -24,6 +24,7 @@ from rlcore.checkpoint import (
     write_checkpoint,
 )
 from rlcore.config import BaseConfig
+from rlcore.guard import check_parameters
 from rlcore.logger import MetricsLogger, Progress
 from rlcore.rollout import EnvStepper, env_spec, make_env, remake_env, single_spaces
 
@@ -317,6 +318,15 @@ class Agent:
                 row[key] = float(info[key])
         self.logger.record_episode(row)
 
+    def _check_finite(self) -> None:
+        """DivergenceError when a network holds a NaN or Inf (once per logging interval)."""
+        modules = {
+            name: obj
+            for name, obj in self._state_objects().items()
+            if isinstance(obj, torch.nn.Module)
+        }
+        check_parameters(modules, self.num_timesteps, self.algorithm)
+
     def _metrics_row(self, extra: dict[str, Any]) -> dict[str, Any]:
         session = self._session
         elapsed = max(time.perf_counter() - session.t0, 1e-9)
@@ -497,6 +507,7 @@ class LearnSession:
         agent = self.agent
         self.progress.update(agent.num_timesteps - self.start)
         if self.next_checkpoint is not None and agent.num_timesteps >= self.next_checkpoint:
+            agent._check_finite()  # never write NaN weights over the last good checkpoint
             directory = agent.logger.log_dir / "checkpoints"
             agent.save(directory / f"step_{agent.num_timesteps}.pt")
             self.next_checkpoint += self.checkpoint_every

@@ -11,6 +11,7 @@ import torch
 from rlcore.agent import Agent, LearnSession, is_image_space
 from rlcore.buffers import ImageReplayBuffer, ReplayBuffer
 from rlcore.config import OffPolicyConfig
+from rlcore.guard import check_actions, check_metric
 
 
 class _MetricQueue:
@@ -126,6 +127,7 @@ class OffPolicyAgent(Agent):
                 env_actions, stored = self._random_actions(self.num_envs)
             else:
                 env_actions, stored = self._explore(obs)
+                check_actions(env_actions, self.num_timesteps, self.algorithm)
             step = stepper.step(env_actions)
             self._store(step, stored)
             self.num_timesteps += int(np.count_nonzero(step.valid))  # real transitions only
@@ -170,7 +172,10 @@ class OffPolicyAgent(Agent):
             if mean is not None:
                 extra[name] = mean.item()
         self._pending = {}
-        self.logger.record(self._metrics_row(extra))
+        self.logger.record(self._metrics_row(extra))  # logged first: the NaN row is kept
+        for name, value in extra.items():
+            check_metric(name, value, self.num_timesteps, self.algorithm)
+        self._check_finite()
         interval = self.config.log_interval
         self._next_log = (self.num_timesteps // interval + 1) * interval
 

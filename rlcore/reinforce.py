@@ -12,6 +12,7 @@ import torch.nn.functional as F
 
 from rlcore.agent import Agent, LearnSession, space_text
 from rlcore.config import REINFORCEConfig
+from rlcore.guard import check_actions, check_metric
 from rlcore.nn import MLP, GaussianPolicyHead, unit_to_box
 from rlcore.optim import Adam, clip_grad_norm
 
@@ -197,6 +198,7 @@ class REINFORCE(Agent):
         while len(self.episode_buffer.finished) < n_episodes:
             obs = stepper.observe()
             env_actions, stored = self._sample(obs)
+            check_actions(env_actions, self.num_timesteps, self.algorithm)
             step = stepper.step(env_actions)
             self.episode_buffer.add(step.obs, stored, step.rewards, step.valid)
             self.num_timesteps += int(np.count_nonzero(step.valid))  # not autoreset steps
@@ -264,7 +266,10 @@ class REINFORCE(Agent):
                 value_loss.backward()
                 self.value_optimizer.step()
         self.num_updates += 1
-        return {k: float(v.item()) for k, v in losses.items()}
+        metrics = {k: float(v.item()) for k, v in losses.items()}
+        for name, value in metrics.items():  # synced every update already: free to check
+            check_metric(name, value, self.num_timesteps, self.algorithm)
+        return metrics
 
     def _learn_loop(self, session: LearnSession) -> None:
         next_log = (self.num_timesteps // self.config.log_interval + 1) * self.config.log_interval
@@ -274,6 +279,7 @@ class REINFORCE(Agent):
             metrics = self._update(batch)
             if self.num_timesteps >= next_log:
                 self.logger.record(self._metrics_row(metrics))
+                self._check_finite()
                 next_log = (
                     self.num_timesteps // self.config.log_interval + 1
                 ) * self.config.log_interval

@@ -168,6 +168,7 @@ class EnvStepper:
         self.episode_return = np.zeros(self.num_envs)
         self.episode_length = np.zeros(self.num_envs, dtype=np.int64)
         self.num_episodes = 0
+        self.num_steps = 0  # env.step calls, for error messages
 
     def observe(self) -> np.ndarray:
         """Current observations (num_envs, ...), resetting first where an episode ended."""
@@ -177,6 +178,7 @@ class EnvStepper:
             # Copies (here and in step()): an env may write every step into one array
             # (SyncVectorEnv(copy=False), envs returning an internal buffer).
             self.obs = np.array(obs) if self.is_vector else np.array(obs)[None]
+            self._check_finite("reset observation", self.obs)
             self._needs_reset = False
             self._fake_next[:] = False
             self.episode_return[:] = 0.0
@@ -202,6 +204,11 @@ class EnvStepper:
             terminated, truncated = np.array([te]), np.array([tr])
             valid = np.ones(1, dtype=bool)
             infos = info  # one env: plain values, read only when an episode ends
+        self.num_steps += 1
+        self._check_finite("reward", rewards)
+        self._check_finite("observation", next_obs)
+        if real_next is not next_obs:
+            self._check_finite("final observation", real_next)
         step = Step(obs, actions, rewards, real_next, terminated, truncated, valid, infos)
         self._track_episodes(step)
         self.obs = next_obs
@@ -211,6 +218,25 @@ class EnvStepper:
         elif terminated[0] or truncated[0]:
             self._needs_reset = True
         return step
+
+    def _check_finite(self, what: str, values: np.ndarray) -> None:
+        """Refuse a NaN or Inf from the env (float arrays only: about a µs on a small batch).
+
+        A NaN reward or observation would reach the replay buffer and the losses, and
+        surface much later as a diverged network far from its cause.
+        """
+        if values.dtype.kind != "f" or np.isfinite(values).all():
+            return
+        rows = ~np.isfinite(values.reshape(self.num_envs, -1)).all(axis=1)
+        i = int(np.flatnonzero(rows)[0])
+        env_id = getattr(getattr(self.env, "spec", None), "id", None) or type(self.env).__name__
+        episode_step = int(self.episode_length[i]) + (not what.startswith("reset"))
+        shown = values[i] if values[i].size <= 8 else f"array of shape {values[i].shape}"
+        raise ValueError(
+            f"env {env_id!r} (sub-env {i}) returned a non-finite {what} {shown} at env step "
+            f"{self.num_steps}, episode step {episode_step}: rlcore refuses NaN/Inf rewards "
+            "and observations instead of training on them"
+        )
 
     def _with_final_obs(self, next_obs: np.ndarray, infos: dict[str, Any]) -> np.ndarray:
         mask = np.asarray(infos.get("_final_obs", np.zeros(self.num_envs, dtype=bool)))
