@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import random
 import time
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
@@ -418,22 +417,43 @@ class Agent:
                 self.act_rng.bit_generator.state = rng["act"]
             self._get_stepper().set_rng_state(rng["env"])
 
-    def save(self, path: str | os.PathLike, *, include_buffer: bool = False) -> Path:
+    @property
+    def at_episode_boundary(self) -> bool:
+        """True when no training episode is in progress: a save(include_buffer=True) now
+        resumes exactly. A vector env always has episodes in progress once started."""
+        return (
+            self._stepper is None
+            or self._stepper.obs is None
+            or (self._stepper.at_episode_boundary)
+        )
+
+    def save(
+        self,
+        path: str | os.PathLike,
+        *,
+        include_buffer: bool = False,
+        allow_mid_episode: bool = False,
+    ) -> Path:
         """Write state_dict() to `path` (atomically, no pickle: rlcore.checkpoint).
 
         `include_buffer=True` adds the replay buffer and every RNG state, so that load() and
-        learn() continue bit-for-bit — exact when saved at an episode boundary.
+        learn() continue bit-for-bit. That is exact only at an episode boundary (the env's
+        own state is not saved), so a mid-episode save is refused unless
+        `allow_mid_episode=True`: the resumed run then restarts the episode (fresh reset,
+        OU noise at zero, REINFORCE's unfinished steps dropped) and leaves the uninterrupted
+        run's trajectory.
         """
-        if include_buffer:
-            stepper = self._get_stepper()
-            if stepper.obs is not None and not stepper.at_episode_boundary:
-                warnings.warn(
-                    f"{path}: saved in the middle of an episode; after load() that episode "
-                    "restarts, so training will not retrace the uninterrupted run exactly. "
-                    "Save at an episode boundary (e.g. stop learn() with a callback) for an "
-                    "exact resume.",
-                    stacklevel=2,
-                )
+        if include_buffer and not allow_mid_episode and not self.at_episode_boundary:
+            stepper = self._stepper
+            running = np.flatnonzero(stepper.episode_length > 0).tolist()
+            raise ValueError(
+                f"{path}: save(include_buffer=True) in the middle of an episode (sub-env(s) "
+                f"{running} at episode step(s) {stepper.episode_length[running].tolist()}): "
+                "the env's own state is not saved, so a resumed run would restart that "
+                "episode and not retrace the uninterrupted run. Save at an episode boundary "
+                "(a single env only: `learn(n, callback=lambda a: not a.at_episode_boundary)` "
+                "stops at the next one), or pass allow_mid_episode=True to accept the restart."
+            )
         state = self.state_dict(include_buffer=include_buffer)
         return write_checkpoint(path, state["meta"], state["tensors"])
 

@@ -351,5 +351,8 @@ class DDPG(OffPolicyAgent):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
-        if state["meta"].get("include_buffer"):
-            self.noise.load_state_dict(state["meta"].get("extra", {}).get("noise", {}))
+        meta = state["meta"]
+        if meta.get("include_buffer"):
+            self.noise.load_state_dict(meta.get("extra", {}).get("noise", {}))
+            if not meta.get("at_episode_boundary", True):
+                self.noise.reset()  # saved mid-episode: the resumed run restarts it

@@ -1,7 +1,5 @@
 """The image nets of rlcore/nn.py and DDPG/TD3 on DynamicObstacle-v0 images."""
 
-import warnings
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -123,9 +121,8 @@ def test_checkpoint_with_the_image_buffer_round_trips(tmp_path):
     agent = DDPG(make(), seed=0, batch_size=8, buffer_size=300, learning_starts=16,
                  actor_hidden=(32, 32), critic_hidden=(32, 32))  # fmt: skip
     agent.learn(40)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # saved mid-episode: fine for the buffer's state
-        agent.save(tmp_path / "a.pt", include_buffer=True)
+    # saved mid-episode (a vector env always is): fine for the buffer's state
+    agent.save(tmp_path / "a.pt", include_buffer=True, allow_mid_episode=True)
     loaded = DDPG.load(tmp_path / "a.pt", env=make())
     assert isinstance(loaded.buffer, ImageReplayBuffer) and len(loaded.buffer) == 40
     for x, y in zip(agent.buffer.sample(8), loaded.buffer.sample(8), strict=True):

@@ -20,7 +20,6 @@ SMALL = {
 ENV = {DQN: "CartPole-v1", DDPG: "Pendulum-v1", REINFORCE: "CartPole-v1"}
 
 
-@pytest.mark.filterwarnings("ignore:.*middle of an episode")
 @pytest.mark.parametrize("cls", [DQN, DDPG, REINFORCE])
 def test_stochastic_act_continues_after_load(cls, tmp_path):
     agent = cls(ENV[cls], seed=0, **SMALL[cls])
@@ -28,7 +27,7 @@ def test_stochastic_act_continues_after_load(cls, tmp_path):
     obs = agent.observation_space.sample()
     for _ in range(5):
         agent.act(obs, deterministic=False)  # advance act_rng past its seeded start
-    path = agent.save(tmp_path / "a.pt", include_buffer=True)
+    path = agent.save(tmp_path / "a.pt", include_buffer=True, allow_mid_episode=True)
     loaded = cls.load(path)
     expected = [agent.act(obs, deterministic=False) for _ in range(20)]
     got = [loaded.act(obs, deterministic=False) for _ in range(20)]
@@ -54,8 +53,9 @@ def test_two_loads_of_an_async_vector_env_checkpoint_continue_identically(tmp_pa
     try:
         agent = DQN(env, seed=0, **SMALL[DQN])
         agent.learn(60)
-        with pytest.warns(UserWarning, match="middle of an episode"):
-            path = agent.save(tmp_path / "async.pt", include_buffer=True)
+        with pytest.raises(ValueError, match=r"middle of an episode \(sub-env\(s\) \[0, 1\]"):
+            agent.save(tmp_path / "async.pt", include_buffer=True)  # vector: never a boundary
+        path = agent.save(tmp_path / "async.pt", include_buffer=True, allow_mid_episode=True)
         states = agent._get_stepper().rng_state()
     finally:
         env.close()
