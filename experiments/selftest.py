@@ -1,13 +1,16 @@
 """A fake 'paper' for testing the runner: cheap numpy runs, every report artefact. Not in `all`.
 
-Each run draws a noisy saturating learning curve. Two environment variables let tests
-observe and break it: RLCORE_SELFTEST_COUNTER (a file; each execute() appends its run id)
-and RLCORE_SELFTEST_FAIL (comma-separated run ids whose execute() raises).
+Each run draws a noisy saturating learning curve. Environment variables let tests
+observe and break it: RLCORE_SELFTEST_COUNTER (a file; each execute() appends its run id),
+RLCORE_SELFTEST_FAIL (comma-separated run ids whose execute() raises) and
+RLCORE_SELFTEST_HANG (run ids whose execute() sleeps 600 s after a partial metrics.csv:
+a run for a test to kill in the middle).
 """
 
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +54,9 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
             f.write(spec.run_id + "\n")
     if spec.run_id in os.environ.get("RLCORE_SELFTEST_FAIL", "").split(","):
         raise RuntimeError(f"selftest failure injected into {spec.run_id}")
+    if spec.run_id in os.environ.get("RLCORE_SELFTEST_HANG", "").split(","):
+        (run_dir / "metrics.csv").write_text("episode,return\n0,nan\n")  # half-written
+        time.sleep(600)
     rng = np.random.default_rng(spec.seed)
     t = np.arange(spec.budget)
     curve = 1.0 - np.exp(-t / spec.config["tau"]) + 0.05 * rng.standard_normal(spec.budget)
