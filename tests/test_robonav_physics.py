@@ -125,3 +125,62 @@ def test_min_range_features_are_the_scan_minimum_and_its_beam(stage):
         np.testing.assert_array_equal(obs[: len(scan)], scan)
         assert obs[-2] == pytest.approx(scan.min())
         assert obs[-1] == scan.argmin()
+
+
+def test_lidar_is_clipped_after_a_large_noise():
+    """With sigma = 2 m about a third of the noisy beams fall outside [0.12, 3.5] m. Bug
+    caught: the noise added after the clip (or the clip applied to the noise-free ranges
+    only), which leaves readings below RANGE_MIN or above RANGE_MAX."""
+    env = gym.make("rlcore/RoboNav-Stage2-v0", lidar_noise=2.0)
+    scans = []
+    for seed in range(30):
+        env.reset(seed=seed)
+        scans.append(env.unwrapped.core.scan(0).copy())
+    scans = np.array(scans)
+    low, high = np.float32(RANGE_MIN), np.float32(RANGE_MAX)  # the scan is float32
+    assert scans.min() >= low and scans.max() <= high
+    assert (scans == low).mean() > 0.05 and (scans == high).mean() > 0.05
+
+
+@pytest.mark.parametrize("stage", [2, 3])
+def test_stage2_and_3_collision_reward_terminates(stage):
+    """Bug caught: stages 2-3 given stage 1's (-200) or stage 4's (-500) collision reward."""
+    env = gym.make(f"rlcore/RoboNav-Stage{stage}-v0", lidar_noise=0.0)
+    env.reset(seed=0, options={"start": (1.0, 0.0, 0.0), "goal": (-1.0, -1.0)})
+    for _ in range(100):
+        _, reward, terminated, _, info = env.step(2)  # straight into the +x wall
+        if terminated:
+            break
+    assert terminated and info["collision"]
+    assert reward == COLLISION_REWARD[stage] == -150.0
+
+
+def test_stage4_proximity_penalty():
+    """Stage 4 subtracts 5 when the nearest beam is under 0.5 m. Bug caught: the penalty
+    missing, applied in other stages' formula at every step, or keyed on another range."""
+    env = gym.make("rlcore/RoboNav-Stage4-v0", lidar_noise=0.0)
+    obs, _ = env.reset(seed=0)
+    core = env.unwrapped.core
+    goal_distance = float(obs[25])
+    penalised = free = 0
+    for _ in range(100):
+        obs, reward, terminated, _, info = env.step(2)  # w = 0: yaw term 1 - 2|heading|/pi
+        if terminated or info["goal_reached"]:
+            break
+        heading, dist = float(obs[24]), float(obs[25])
+        near = core.scan(0).min() < 0.5
+        expected = 5 * (1 - 2 * abs(heading) / np.pi) * 2 ** (dist / goal_distance) - 5 * near
+        assert reward == pytest.approx(expected, abs=1e-4)
+        penalised, free = penalised + near, free + (not near)
+    assert penalised >= 1 and free >= 1  # both sides of the 0.5 m threshold were seen
+
+
+@pytest.mark.parametrize("max_steps", [0, -3, 2.5])
+def test_max_steps_below_one_is_refused(max_steps):
+    """Bug caught: max_steps=0 accepted (every episode truncated before it starts)."""
+    from envs.robonav.core import RoboNavCore
+
+    with pytest.raises(
+        ValueError, match=rf"max_steps must be an integer >= 1 or None, got {max_steps}"
+    ):
+        RoboNavCore(max_steps=max_steps)

@@ -121,6 +121,11 @@ class RoboNavCore(BatchedCore):
             raise ValueError(
                 f"action_type must be 'discrete', 'continuous' or 'twist', got {action_type!r}"
             )
+        if max_steps is not None and not (
+            isinstance(max_steps, (int, np.integer)) and max_steps >= 1
+        ):
+            # 0 would truncate every episode at its first step (an env that never runs)
+            raise ValueError(f"max_steps must be an integer >= 1 or None, got {max_steps!r}")
         if goals_per_episode is not None and goals_per_episode < 1:
             raise ValueError(f"goals_per_episode must be >= 1 or None, got {goals_per_episode}")
         if lidar_noise < 0:
