@@ -320,7 +320,7 @@ def test_crash_mid_write_keeps_previous_file(tmp_path, monkeypatch):
         raise KeyboardInterrupt("power cut")
 
     monkeypatch.setattr(torch, "save", crash)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt, match="power cut"):
         agent.save(path)
     monkeypatch.undo()
     assert path.read_bytes() == before

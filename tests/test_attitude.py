@@ -187,7 +187,9 @@ def test_pinned_reset_per_env():
     venv = make_vec(3)
     obs, _ = venv.reset(seed=0, options={"theta0_deg": np.array([-17.8, 0.0, 5.0])})
     np.testing.assert_allclose(np.rad2deg(obs[:, 0]), [-17.8, 0.0, 5.0], rtol=1e-6)
-    with pytest.raises(ValueError):
+    with pytest.raises(
+        ValueError, match=r"theta0_deg must be a scalar or have shape \(3,\), got \(2,\)"
+    ):
         venv.reset(options={"theta0_deg": np.array([1.0, 2.0])})
 
 

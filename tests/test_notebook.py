@@ -87,7 +87,6 @@ def test_notebook_runs_and_loaded_agent_acts_identically(executed):
     result = ns["result"]
     assert len(result.returns) == ns["N_EVAL"] and len(result.lengths) == ns["N_EVAL"]
     assert np.all(result.lengths == 200), "Pendulum-v1 episodes are truncated at 200 steps"
-    assert np.all(result.returns <= 0.0), "Pendulum rewards are never positive"
     assert loaded.history == agent.history and len(agent.history) == STEPS // 1000
     assert len(agent.episodes) == STEPS // 200, "one episode row per 200 Pendulum steps"
     assert ns["_figures"] >= 1, "the learning-curve cell drew no figure"

@@ -156,14 +156,14 @@ def test_cli_exit_status_of_a_failing_run_in_a_subprocess(tmp_path):
     ],
 )
 def test_cli_usage_errors_exit_2(argv, message, capsys):
-    with pytest.raises(SystemExit) as exc:
+    with pytest.raises(SystemExit, match=r"^2$") as exc:  # argparse's usage-error code
         main(argv)
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
 
 
 def test_unknown_paper_lists_the_available_ones(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit, match=r"^2$"):
         main(["nope"])
     assert "selftest" in capsys.readouterr().err
 
@@ -171,7 +171,7 @@ def test_unknown_paper_lists_the_available_ones(capsys):
 def test_registered_but_unwritten_paper_is_a_clear_error(monkeypatch, capsys):
     monkeypatch.setitem(registry.PAPERS, "ghost", "experiments.ghost_paper_not_written")
     assert "ghost" not in registry.available()
-    with pytest.raises(SystemExit) as exc:
+    with pytest.raises(SystemExit, match=r"^2$") as exc:
         main(["ghost"])
     assert exc.value.code == 2
     assert "does not exist yet" in capsys.readouterr().err
