@@ -229,7 +229,9 @@ class EnvStepper:
             return
         rows = ~np.isfinite(values.reshape(self.num_envs, -1)).all(axis=1)
         i = int(np.flatnonzero(rows)[0])
-        env_id = getattr(getattr(self.env, "spec", None), "id", None) or type(self.env).__name__
+        subs = getattr(self.env, "envs", None)  # SyncVectorEnv: the sub-env's own id
+        holder = subs[i] if self.is_vector and subs is not None else self.env
+        env_id = getattr(getattr(holder, "spec", None), "id", None) or type(holder).__name__
         episode_step = int(self.episode_length[i]) + (not what.startswith("reset"))
         shown = values[i] if values[i].size <= 8 else f"array of shape {values[i].shape}"
         raise ValueError(

@@ -137,3 +137,64 @@ def test_unknown_device_string():
         ValueError, match=r"device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got 'gpu'"
     ):
         DQN(gym.make("CartPole-v1"), device="gpu")
+
+
+class _NanReward(gym.Wrapper):
+    def step(self, action):
+        obs, _, terminated, truncated, info = self.env.step(action)
+        return obs, float("nan"), terminated, truncated, info
+
+
+class _NanObservation(gym.ObservationWrapper):
+    def observation(self, observation):
+        observation = observation.copy()
+        observation[1] = np.nan
+        return observation
+
+
+def test_nan_reward_from_the_env():
+    agent = DQN(_NanReward(gym.make("CartPole-v1")), seed=0)
+    with pytest.raises(
+        ValueError,
+        match=r"env 'CartPole-v1' \(sub-env 0\) returned a non-finite reward nan at env step 1, "
+        r"episode step 1: rlcore refuses NaN/Inf rewards and observations",
+    ):
+        agent.learn(10)
+
+
+def test_nan_observation_from_one_sub_env():
+    env = gym.vector.SyncVectorEnv(
+        [lambda: gym.make("CartPole-v1"), lambda: _NanObservation(gym.make("CartPole-v1"))]
+    )
+    with pytest.raises(
+        ValueError,
+        match=r"env 'CartPole-v1' \(sub-env 1\) returned a non-finite reset observation \[.*nan.*\] "
+        r"at env step 0, episode step 0",
+    ):
+        DQN(env, seed=0).learn(10)
+
+
+def test_a_training_that_diverges():
+    agent = DQN(gym.make("CartPole-v1"), seed=0, learning_rate=1e30, log_interval=100,
+                learning_starts=20, train_freq=1, batch_size=8)  # fmt: skip
+    with pytest.raises(
+        rlcore.DivergenceError,
+        match=r"DQN: metric 'loss' is nan at step 100: training diverged \(lower the learning rate",
+    ):
+        agent.learn(200)
+
+
+def test_a_resumable_save_in_the_middle_of_an_episode(tmp_path):
+    agent = rlcore.DDPG(gym.make("Pendulum-v1"), seed=0, learning_starts=50, batch_size=8)
+    agent.learn(250)
+    with pytest.raises(
+        ValueError,
+        match=r"a\.pt: save\(include_buffer=True\) in the middle of an episode \(sub-env\(s\) "
+        r"\[0\] at episode step\(s\) \[50\]\).*allow_mid_episode=True",
+    ):
+        agent.save(tmp_path / "a.pt", include_buffer=True)
+
+
+def test_robonav_max_steps_zero():
+    with pytest.raises(ValueError, match=r"max_steps must be an integer >= 1 or None, got 0"):
+        gym.make("rlcore/RoboNav-Stage1-v0", max_steps=0)
