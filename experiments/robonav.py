@@ -238,14 +238,11 @@ def scaled_config(spec: RunSpec) -> dict[str, Any]:
     knee = max(1, int(EXPLORATION_FRACTION * budget))
     if spec.algorithm == "DQN":
         cfg["exploration_schedule"] = [[0, 1.0], [knee, 0.1]]
-        cfg["buffer_size"] = max(budget, 1_000)
-    elif spec.algorithm in ("DDPG", "TD3"):
-        cfg["buffer_size"] = max(budget, 1_000)
-        if spec.algorithm == "DDPG":
-            cfg["epsilon_schedule"] = [[0, 1.0], [knee, 0.1], [max(knee + 1, budget), 0.01]]
+    elif spec.algorithm == "DDPG":
+        cfg["epsilon_schedule"] = [[0, 1.0], [knee, 0.1], [max(knee + 1, budget), 0.01]]
+    cfg["buffer_size"] = max(budget, 1_000, int(cfg.get("batch_size", 1)))  # the whole run
     if "learning_starts" in cfg:
         cfg["learning_starts"] = min(int(cfg["learning_starts"]), max(budget // 5, 1))
-    cfg["buffer_size"] = max(cfg.get("buffer_size", 1_000), cfg.get("batch_size", 1))
     return cfg
 
 
