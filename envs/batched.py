@@ -84,6 +84,15 @@ class BatchedCore(ABC):
         return np.asarray(actions)
 
 
+def checked_reset_options(options: dict[str, Any] | None, known: tuple[str, ...]) -> dict[str, Any]:
+    """`options` as a dict (None: empty), refusing keys a core does not know by name."""
+    options = dict(options or {})
+    unknown = set(options) - set(known)
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: {list(known)}")
+    return options
+
+
 def _index_info(info: dict[str, np.ndarray], index: int) -> dict[str, Any]:
     """The info of one env from a batched info dict (numpy scalars become Python scalars)."""
     out: dict[str, Any] = {}

@@ -35,7 +35,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from envs.batched import BatchedCore
+from envs.batched import BatchedCore, checked_reset_options
 
 REWARD_DEFAULTS = {
     "progress": 10.0,  # per unit of scene length advanced along the reference
@@ -253,12 +253,7 @@ class DynamicObstacleCore(BatchedCore):
         """New episodes where `mask`: the robot at `start` (or the option "start": (x, y)),
         the obstacle on the goal with a speed uniform in `obstacle_speed` (or the option
         "obstacle_speed"); either option is one value for all envs or one per env."""
-        options = dict(options or {})
-        unknown = set(options) - set(self.RESET_OPTIONS)
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {sorted(unknown)}; known: {list(self.RESET_OPTIONS)}"
-            )
+        options = checked_reset_options(options, self.RESET_OPTIONS)
         mask = np.asarray(mask, dtype=bool)
         m = int(mask.sum())
         if m == 0:

@@ -45,7 +45,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from envs.batched import BatchedCore, BatchedEnv, make_env_factory
+from envs.batched import BatchedCore, BatchedEnv, checked_reset_options, make_env_factory
 
 
 @dataclass(frozen=True)
@@ -335,12 +335,7 @@ class SoccerNavCore(BatchedCore):
     ) -> None:
         """New episodes where `mask`: random start, heading, target and obstacles, or the
         `options` "start" (x, y, heading), "goal" (x, y) and "obstacles" [(x, y), ...]."""
-        options = dict(options or {})
-        unknown = set(options) - set(self.RESET_OPTIONS)
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {sorted(unknown)}; known: {list(self.RESET_OPTIONS)}"
-            )
+        options = checked_reset_options(options, self.RESET_OPTIONS)
         mask = np.asarray(mask, dtype=bool)
         m = int(mask.sum())
         if m == 0:
