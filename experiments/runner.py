@@ -17,6 +17,7 @@ import shlex
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from collections.abc import Iterator, Mapping, Sequence
@@ -322,6 +323,22 @@ def _limit_threads() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
+def _start_pool_worker(driver_pid: int) -> None:
+    """Pool initializer: one thread per library, and exit as soon as the driver is gone.
+
+    A driver killed alone (SIGKILL to its pid, not its group) would otherwise leave its
+    workers finishing the running run and those already queued, writing into run folders
+    that a restarted reproduction is filling at the same time."""
+    _limit_threads()
+
+    def watch() -> None:
+        while os.getppid() == driver_pid:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="rlcore-driver-watch", daemon=True).start()
+
+
 def _run_one(paper: str, spec_data: dict[str, Any], run_dir: str, pack_files: bool) -> dict:
     """Execute one run in this process; never raises for a failure inside the run.
 
@@ -409,7 +426,12 @@ def _pool(paper: str, todo: list[RunSpec], runs_dir: Path, workers: int) -> Iter
     # spawn, not fork: forking a process that holds torch/OpenMP thread pools can deadlock.
     ctx = mp.get_context("spawn")
     with _thread_env():
-        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_limit_threads)
+        ex = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=_start_pool_worker,
+            initargs=(os.getpid(),),
+        )
         try:
             futures = {
                 ex.submit(_run_one, paper, s.to_dict(), str(runs_dir / s.run_id), False): s

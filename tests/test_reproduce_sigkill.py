@@ -76,3 +76,51 @@ def test_a_sigkilled_reproduce_resumes_and_reports_like_an_uninterrupted_one(tmp
     assert straight.wait(timeout=120) == 0, straight.stdout.read().decode()
     got, want = _tables(killed_out / "selftest"), _tables(straight_out / "selftest")
     assert got and got == want
+
+
+def _children(pid: int) -> list[int]:
+    """Pids whose parent is `pid` (Linux /proc)."""
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_pool_workers_exit_when_the_driver_alone_is_killed(tmp_path):
+    # Bug caught: a driver killed by pid (not by process group) left its spawn workers
+    # alive; they finished the running run and the queued ones and wrote into run folders
+    # that a restarted reproduction was filling (seen once in a RoboNav run).
+    counter = tmp_path / "executed.txt"
+    proc = _reproduce(tmp_path / "out", counter, hang=HANG, workers=2)
+    deadline = time.monotonic() + 60
+    while HANG not in (counter.read_text() if counter.exists() else ""):
+        assert proc.poll() is None, proc.stdout.read().decode()
+        assert time.monotonic() < deadline, "the hanging run never started"
+        time.sleep(0.05)
+    workers = [
+        p for p in _children(proc.pid) if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text()
+    ]
+    assert workers, "no pool worker found"
+    os.kill(proc.pid, signal.SIGKILL)  # the driver alone
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 15
+    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = [p for p in workers if _alive(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left, f"pool workers {left} outlived their driver"
