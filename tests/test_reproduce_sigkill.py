@@ -55,7 +55,8 @@ def test_a_sigkilled_reproduce_resumes_and_reports_like_an_uninterrupted_one(tmp
         assert proc.poll() is None, proc.stdout.read().decode()
         assert time.monotonic() < deadline, "the hanging run never started"
         time.sleep(0.05)
-    assert (runs / "slow-s0" / "result.json").exists()  # killed after a finished run
+    # killed after a finished run (with 2 workers either slow run may be the one done)
+    assert any((runs / r / "result.json").exists() for r in ("slow-s0", "slow-s1"))
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     assert not (runs / HANG / "result.json").exists()
