@@ -6,6 +6,7 @@ result (a run dir counted as done without result.json); a report after the resta
 differs from an uninterrupted run's (lost or duplicated runs in the tables).
 """
 
+import contextlib
 import csv
 import os
 import signal
@@ -20,6 +21,21 @@ ROOT = Path(__file__).resolve().parents[1]
 HANG = "fast-s0"  # the third of four runs: slow-s0 and slow-s1 finish before it
 
 
+_STARTED: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _no_leftover_reproduce():
+    """A failing assert must not leave a hanging reproduction (and its pool) behind."""
+    yield
+    while _STARTED:
+        proc = _STARTED.pop()
+        if proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+
+
 def _reproduce(out: Path, counter: Path, hang: str = "", workers: int = 1) -> subprocess.Popen:
     env = {
         **os.environ,
@@ -30,8 +46,10 @@ def _reproduce(out: Path, counter: Path, hang: str = "", workers: int = 1) -> su
     cmd = [sys.executable, "-m", "experiments.reproduce", "selftest", "--seeds", "2",
            "--workers", str(workers), "--out", str(out), "--no-progress"]  # fmt: skip
     # a process group of its own: SIGKILL reaches the pool's workers too
-    return subprocess.Popen(cmd, cwd=ROOT, env=env, start_new_session=True,
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
+    _STARTED.append(proc)
+    return proc
 
 
 def _tables(paper_dir: Path) -> dict[str, list[list[str]]]:
