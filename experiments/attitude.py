@@ -6,8 +6,10 @@ response from -17.8 deg (Fig. 5) and 100 fixed random initial angles (the paper'
 simulations"). Beside the paper's configuration it runs the actuator-failure case of
 J. Cai et al. (2023), a faster-learning configuration of ours (`strong`: lr 1e-3,
 observations x5), the same with integral action (`integral`: the integral of theta
-observed, issue 16), a classical PD controller, and a sensitivity grid of Table I TD3
-over the plant constants the paper does not give (`sens-I*-T*`: inertia x torque bound).
+observed, issue 16; the actor kept is the best of periodic evaluations on held-out
+angles, `KeepBest`), a classical PD controller, and a sensitivity grid of Table I TD3
+over the plant constants the paper does not give (`sens-b*`: one per authority
+b = torque bound / inertia of the inertia x torque-bound grid).
 Fig. 4 shows, as MATLAB's training plot, the episode reward, its 20-episode average and
 the episode Q0 (the critic's estimate at each episode's initial state, `EpisodeQ0`).
 
@@ -29,6 +31,7 @@ RLCORE_ATTITUDE_EVAL=M evaluates M initial angles instead of 100 (with N: a tiny
 
 from __future__ import annotations
 
+import copy
 import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -120,6 +123,16 @@ INTEGRAL_ENV: dict[str, Any] = {
 }
 INTEGRAL_EPISODES = CAI_BUDGET  # the issue's target: <= 0.05 deg within 200 episodes
 INTEGRAL_TARGET_DEG = 0.05
+# Keeping the best policy (the integral variants' `select_every` param, issue 16): with lr
+# 1e-3 the learned integral gain keeps moving, and the error of the last policy after 200
+# episodes wanders over 0.001-0.7 deg from one 10-episode block to the next. As SB3's
+# EvalCallback, the actor is evaluated every SELECT_EVERY training episodes on
+# SELECT_ANGLES held-out initial angles (their own seed: not the 100 test angles of
+# EVAL_SEED, so that the choice is no selection on the test set) and the one with the
+# lowest mean steady-state error there is the one evaluated and saved (`KeepBest`).
+SELECT_EVERY = 5
+SELECT_ANGLES = 50
+SELECT_SEED = 7
 
 # Sensitivity of Table I TD3 to the two plant constants the paper does not give (issue
 # 16, item 3): inertia x torque bound. The MDP depends on them only through the control
@@ -188,19 +201,21 @@ VARIANTS: dict[str, Variant] = {
         **_TD3,
     ),
     "integral": Variant(
-        "TD3, ours + integral of theta observed",
+        "TD3, ours + integral of theta observed, best of evaluations",
         config=INTEGRAL_CONFIG,
         env_kwargs=INTEGRAL_ENV,
         budget=INTEGRAL_EPISODES,
         quick_budget=40,
+        params={"select_every": SELECT_EVERY},
         **_TD3,
     ),
     "integral-failure": Variant(
-        "TD3, ours + integral of theta observed, actuator failure",
+        "TD3, ours + integral of theta observed, best of evaluations, actuator failure",
         config=INTEGRAL_CONFIG,
         env_kwargs={**INTEGRAL_ENV, **FAILURE_ENV},
         budget=INTEGRAL_EPISODES,
         quick_budget=40,
+        params={"select_every": SELECT_EVERY},
         **_TD3,
     ),
     "strong": Variant(
@@ -309,9 +324,10 @@ def closed_loop(
     return result
 
 
-def eval_angles(n: int = EVAL_ANGLES) -> np.ndarray:
-    """The fixed initial angles (deg) every controller is evaluated on: U[-20, 20]."""
-    return np.random.default_rng(EVAL_SEED).uniform(-20.0, 20.0, n)
+def eval_angles(n: int = EVAL_ANGLES, seed: int = EVAL_SEED) -> np.ndarray:
+    """The fixed initial angles (deg) every controller is evaluated on: U[-20, 20]
+    (`seed=SELECT_SEED`: the held-out angles `KeepBest` selects on)."""
+    return np.random.default_rng(seed).uniform(-20.0, 20.0, n)
 
 
 class ResetRecorder(gym.Wrapper):
@@ -347,6 +363,49 @@ class EpisodeQ0:
             self.values.append(float(agent.q_values(obs0, agent.act(obs0))[0]))
 
 
+def _actor_policy(agent: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """The agent's deterministic actor as a closed_loop policy."""
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return agent.act(obs.astype(np.float32), deterministic=True)
+
+    return act
+
+
+class KeepBest:
+    """learn() callback keeping the best actor, as SB3's EvalCallback: every `every`
+    finished training episodes, the deterministic actor's mean steady-state error over
+    `angles` (held-out, not the test angles) is measured; `restore()` loads the actor with
+    the lowest one back into the agent (the critics stay as at the end of training).
+    `trace` holds (episode, error) of every evaluation, `best_episode` the chosen one."""
+
+    def __init__(self, env_kwargs: Mapping[str, Any], every: int, angles: np.ndarray) -> None:
+        if every < 1:
+            raise ValueError(f"KeepBest: every must be >= 1 episode, got {every}")
+        self.env_kwargs, self.every, self.angles = dict(env_kwargs), int(every), angles
+        self.trace: list[tuple[int, float]] = []
+        self.best_episode: int | None = None
+        self._best_error = np.inf
+        self._best_actor: dict[str, Any] | None = None
+
+    def __call__(self, agent: Any) -> None:
+        episode = len(agent.episodes)
+        if episode == 0 or episode % self.every or (self.trace and self.trace[-1][0] == episode):
+            return
+
+        theta = closed_loop(_actor_policy(agent), self.angles, self.env_kwargs)["theta_deg"]
+        error = float(np.mean(steady_state_error(theta)))
+        self.trace.append((episode, error))
+        if error < self._best_error:
+            self._best_error, self.best_episode = error, episode
+            self._best_actor = copy.deepcopy(agent.actor.state_dict())
+
+    def restore(self, agent: Any) -> None:
+        """Load the best actor into `agent` (nothing to do if none was evaluated)."""
+        if self._best_actor is not None:
+            agent.actor.load_state_dict(self._best_actor)
+
+
 # --------------------------------------------------------------------------- runs
 
 
@@ -366,6 +425,7 @@ def runs(quick: bool, seeds: int) -> list[RunSpec]:
 def execute(spec: RunSpec, run_dir: Path) -> dict:
     """Train (TD3) or build (PD) one controller, then evaluate it closed-loop."""
     env_kwargs = dict(spec.env_kwargs)
+    angles = eval_angles(int(spec.params.get("eval_angles", EVAL_ANGLES)))
     metrics: dict[str, Any] = {"budget_used": spec.budget}
     if spec.algorithm == "PD":
         policy = pd_policy(spec.config["kp"], spec.config["kd"])
@@ -374,10 +434,27 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
     else:
         env = ResetRecorder(common.make_env(spec.env_id, spec.env_kwargs))
         q0 = EpisodeQ0(env)
+        callbacks: list[Callable[[Any], None]] = [q0]
+        select_every = spec.params.get("select_every")
+        if select_every:
+            keep = KeepBest(env_kwargs, select_every, eval_angles(SELECT_ANGLES, SELECT_SEED))
+            callbacks.append(keep)
+
+        def callback(a: Any) -> None:
+            for cb in callbacks:
+                cb(a)
+
         agent, trained = common.train_agent(
-            spec, run_dir, episode_steps=EPISODE_STEPS, callback=q0, env=env
+            spec, run_dir, episode_steps=EPISODE_STEPS, callback=callback, env=env
         )
         metrics.update(trained)
+        if select_every:  # the last policy's test error too: what the selection changed
+            last = closed_loop(_actor_policy(agent), angles, env_kwargs)["theta_deg"]
+            metrics["ss_mean_last"] = float(np.mean(steady_state_error(last)))
+            keep.restore(agent)
+            agent.save(Path(run_dir) / "agent.pt")  # the selected actor, final critics
+            metrics["selection"] = keep.trace
+            metrics["selected_episode"] = keep.best_episode
         returns = trained["train_returns"]
         if len(q0.values) != len(returns):
             raise RuntimeError(
@@ -387,13 +464,10 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
         rows = [{**e, "q0": q} for e, q in zip(agent.episodes, q0.values, strict=True)]
         write_csv(Path(run_dir) / "episodes.csv", rows)  # train_agent's, with the q0 column
 
-        def policy(obs: np.ndarray) -> np.ndarray:
-            return agent.act(obs.astype(np.float32), deterministic=True)
-
+        policy = _actor_policy(agent)
         from_state = False
 
     fig5 = closed_loop(policy, np.array([FIG5_THETA0_DEG]), env_kwargs, from_state)
-    angles = eval_angles(int(spec.params.get("eval_angles", EVAL_ANGLES)))
     ev = closed_loop(policy, angles, env_kwargs, from_state)
     ss = steady_state_error(ev["theta_deg"])
     converged = episodes_to_converge(returns) if returns else None
@@ -664,6 +738,26 @@ def _headline(groups: dict[str, list[RunResult]]) -> list[list[Any]]:
     return rows
 
 
+def selection_rows(groups: Mapping[str, list[RunResult]]) -> list[list[Any]]:
+    """Per variant that keeps the best of its evaluations: seeds, the episodes chosen, the
+    test-angle SS error of the chosen and of the last policy (mean over seeds [95% CI])."""
+    rows = []
+    for key, rs in groups.items():
+        if not all("ss_mean_last" in r.metrics for r in rs):
+            continue
+        chosen = [r.metrics["selected_episode"] for r in rs]
+        rows.append(
+            [
+                key,
+                len(rs),
+                ", ".join("-" if c is None else str(c) for c in chosen),
+                fmt_estimate([r.metrics["ss_mean"] for r in rs]),
+                fmt_estimate([r.metrics["ss_mean_last"] for r in rs]),
+            ]
+        )
+    return rows
+
+
 def sensitivity_grid(groups: Mapping[str, list[RunResult]]) -> list[list[Any]]:
     """Rows (inertia, torque bound, authority, seeds x episodes, SS error mean, episodes to
     converge, final 20-episode average, evaluation reward), one per grid cell whose
@@ -770,6 +864,29 @@ initial angles drawn from U[-20, 20] deg (seed {EVAL_SEED}), the same for every 
         "the fixed initial angles. Episodes to converge: a seed that never converged counts "
         "as its budget (marked *).",
     )
+    selection = selection_rows(groups)
+    if selection:
+        doc.section(
+            "Keeping the best policy (integral variants)",
+            f"""
+Every {SELECT_EVERY} training episodes the actor is evaluated on {SELECT_ANGLES} held-out
+initial angles (seed {SELECT_SEED}, not the test angles); the one with the lowest mean
+steady-state error there is kept and evaluated on the test angles. Beside it, the last
+policy's error on the same test angles.
+""",
+        )
+        doc.table(
+            "selection",
+            [
+                "variant",
+                "seeds",
+                "episode chosen (per seed)",
+                "SS error mean, chosen (deg)",
+                "SS error mean, last policy (deg)",
+            ],
+            selection,
+            "Mean over seeds [95% bootstrap CI], test angles.",
+        )
     fig4 = _fig4(figs / "fig4_training.png", groups)
     if fig4 is not None:
         doc.section("Fig. 4: training")

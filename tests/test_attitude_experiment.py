@@ -57,7 +57,7 @@ def test_tiny_run_writes_report_figures_and_tables(tmp_path, monkeypatch):
         assert f"figures/{name}.png" in report
     for name in ("budget", "nominal", "failure"):
         assert (paper_dir / "tables" / f"{name}.csv").exists(), name
-    for name in ("headline", "sensitivity"):
+    for name in ("headline", "sensitivity", "selection"):
         assert (paper_dir / "tables" / f"{name}.csv").exists(), name
     run = paper_dir / "runs-quick" / "paper-s0"
     assert (run / "agent.pt").exists() and (run / "episodes.csv").exists()
@@ -69,6 +69,10 @@ def test_tiny_run_writes_report_figures_and_tables(tmp_path, monkeypatch):
     headline = read_csv(paper_dir / "tables" / "headline.csv")
     assert {"integral", "integral-failure"} <= set(headline["variant"])
     assert len(read_csv(paper_dir / "tables" / "sensitivity.csv")["inertia (kg m^2)"]) == 12
+    # The integral variants keep the best of their evaluations (every 5 of 12 episodes).
+    selection = read_csv(paper_dir / "tables" / "selection.csv")
+    assert list(selection["variant"]) == ["integral", "integral-failure"]
+    assert set(selection["episode chosen (per seed)"]) <= {5, 10, "5", "10"}
 
 
 def test_default_budget_and_full_override(monkeypatch):
@@ -104,6 +108,10 @@ def test_default_budget_and_full_override(monkeypatch):
     assert by_id["integral-failure-s4"].env_kwargs["integral_obs"] is True
     assert by_id["integral-failure-s4"].env_kwargs["actuator_failure"] is True
     assert "actuator_failure" not in by_id["integral-s0"].env_kwargs
+    # Only the integral variants keep the best policy; the others report their last one.
+    for key in td3:
+        expected = attitude.SELECT_EVERY if key.startswith("integral") else None
+        assert by_id[f"{key}-s0"].params.get("select_every") == expected, key
     monkeypatch.setenv("RLCORE_ATTITUDE_BUDGET", "full")
     full = [s for s in attitude.runs(quick=False, seeds=5) if s.algorithm == "TD3"]
     full_main = [s for s in full if not attitude.is_sensitivity(s.params["variant"])]
@@ -221,3 +229,44 @@ def test_episode_q0_is_the_critic_at_each_episodes_initial_state():
     assert len({float(s[0]) for s in starts}) == 3, "three different initial angles"
     expected = agent.q_values(starts, agent.act(starts))
     np.testing.assert_allclose(q0.values, expected, rtol=1e-6)
+
+
+def test_selection_angles_are_not_the_test_angles():
+    # Keeping the best policy by its error on the 100 test angles would report a
+    # selected-on-the-test-set number; the held-out angles must be other angles.
+    held = attitude.eval_angles(attitude.SELECT_ANGLES, attitude.SELECT_SEED)
+    test = attitude.eval_angles()
+    assert len(held) == attitude.SELECT_ANGLES and np.all(np.abs(held) <= 20.0)
+    assert not set(np.round(held, 9)) & set(np.round(test, 9))
+
+
+def test_keep_best_restores_the_actor_with_the_lowest_held_out_error():
+    # A restore that kept the last actor, or a stored "best" that aliased the live
+    # parameters (no copy), would leave the last policy's error instead of the minimum.
+    from experiments import common
+    from rlcore import TD3
+
+    env_kwargs = {"obs_scale": [5.0, 5.0]}
+    angles = attitude.eval_angles(8, attitude.SELECT_SEED)
+    keep = attitude.KeepBest(env_kwargs, 1, angles)
+    env = common.make_env(attitude.ENV_ID, env_kwargs)
+    agent = TD3(
+        env, seed=0, actor_hidden=[16], critic_hidden=[16], learning_starts=100,
+        actor_lr=3e-2, critic_lr=3e-2, policy_delay=1,
+    )  # fmt: skip
+    agent.learn(1000, callback=keep)
+    episodes = [e for e, _ in keep.trace]
+    errors = [err for _, err in keep.trace]
+    assert episodes == list(range(1, 11)), "one evaluation per finished episode"
+    assert min(errors) < errors[-1], "precondition: the last actor is not the best"
+
+    def held_out_error() -> float:
+        theta = attitude.closed_loop(attitude._actor_policy(agent), angles, env_kwargs)
+        return float(np.mean(attitude.steady_state_error(theta["theta_deg"])))
+
+    assert held_out_error() == pytest.approx(errors[-1], rel=1e-6)
+    keep.restore(agent)
+    assert keep.best_episode == episodes[int(np.argmin(errors))]
+    assert held_out_error() == pytest.approx(min(errors), rel=1e-6)
+    with pytest.raises(ValueError, match="every must be >= 1"):
+        attitude.KeepBest(env_kwargs, 0, angles)
