@@ -43,6 +43,7 @@ REWARD_DEFAULTS = {
     "action": 0.01,  # times |a|^2, per step
     "success": 10.0,
     "failure": -10.0,  # collision with the obstacle or the wall
+    "wall": -1.0,  # per step held at the wall (wall_mode="slide" only)
 }
 GRAY_DEFAULTS = {  # one distinct level per kind of pixel (image observations)
     "wall": 0,
@@ -132,6 +133,7 @@ class DynamicObstacleCore(BatchedCore):
         reward_weights: dict[str, float] | None = None,
         gray_levels: dict[str, int] | None = None,
         render_size: int = 256,
+        wall_mode: str = "terminate",
     ) -> None:
         super().__init__(num_envs)
         if obs_type not in ("image", "vector"):
@@ -176,7 +178,7 @@ class DynamicObstacleCore(BatchedCore):
         self.length = float(np.hypot(*(self.goal - self.start)))
         if self.length <= self.contact:
             raise ValueError("start and goal must be further apart than the two balls' radii")
-        if goal_tolerance > self.clearance:
+        if goal_tolerance > self.clearance + 1e-9:
             raise ValueError(
                 f"goal_tolerance must be at most passage_half_width - robot_radius "
                 f"({self.clearance:g}), got {goal_tolerance}: a path into the goal disk "
@@ -203,6 +205,9 @@ class DynamicObstacleCore(BatchedCore):
             raise ValueError(f"gray_levels must lie in [0, 255], got {self.gray_levels}")
         if len(set(self.gray_levels.values())) != len(self.gray_levels):
             raise ValueError(f"gray_levels must be distinct, got {self.gray_levels}")
+        if wall_mode not in ("terminate", "slide"):
+            raise ValueError(f"wall_mode must be 'terminate' or 'slide', got {wall_mode!r}")
+        self.wall_mode = wall_mode
         self.obs_type = obs_type
         self.image_size = int(image_size)
         self.frame_stack = int(frame_stack)
@@ -240,6 +245,13 @@ class DynamicObstacleCore(BatchedCore):
         """Distance of points (N, 2) from the reference segment."""
         closest = self.start + self.along(p)[:, None] * self.direction
         return np.hypot(*(p - closest).T)
+
+    def clamp_to_passage(self, p: np.ndarray) -> np.ndarray:
+        """Points (N, 2) moved onto the admissible capsule (centre within the clearance)."""
+        closest = self.start + self.along(p)[:, None] * self.direction
+        off = p - closest
+        dist = np.maximum(np.hypot(*off.T), 1e-12)[:, None]
+        return closest + off * np.minimum(1.0, self.clearance / dist)
 
     def obstacle_velocity(self) -> np.ndarray:
         """(N, 2) displacement per step; zero once the obstacle has stopped at the start."""
@@ -354,7 +366,11 @@ class DynamicObstacleCore(BatchedCore):
         t = np.where(success, t_goal, np.where(collision, t_ball, 1.0))
         p1 = p0 + t[:, None] * d
         wall = ~success & (self.deviation(p1) > self.clearance)
-        failure = collision | wall
+        if self.wall_mode == "slide":  # held at the wall, penalised, the episode goes on
+            p1 = np.where(wall[:, None], self.clamp_to_passage(p1), p1)
+            failure = collision
+        else:
+            failure = collision | wall
         terminated = success | failure
 
         s0 = self.along(p0)
@@ -373,6 +389,7 @@ class DynamicObstacleCore(BatchedCore):
             - w["action"] * np.einsum("ij,ij->i", a, a)
             + np.where(success, w["success"], 0.0)
             + np.where(failure, w["failure"], 0.0)
+            + np.where(wall & ~failure, w["wall"], 0.0)
         )
         if self.obs_type == "image":
             self.frames[:, :-1] = self.frames[:, 1:]

@@ -32,7 +32,7 @@ PAPER_DDPG = {  # Lillicrap et al. 2016's pixel settings, as PAPERS.md suggests
     "buffer_size": 100_000,
     "actor_lr": 1e-4,
     "critic_lr": 1e-3,
-    "tau": 0.001,
+    "tau": 0.005,  # Lillicrap: 0.001 over ~1M steps; too slow for this budget (docs)
     "gamma": 0.99,
     "noise_type": "ou",
     "action_noise": 0.2,
@@ -41,21 +41,26 @@ PAPER_DDPG = {  # Lillicrap et al. 2016's pixel settings, as PAPERS.md suggests
     "log_interval": 400,
 }
 TD3_CHANGES = {"n_critics": 2, "policy_delay": 2, "target_policy_noise": 0.2}
-IMAGE, VECTOR = {"obs_type": "image"}, {"obs_type": "vector"}
+# The task as trained here (docs/obstacle.md, "Learnability"): the wall holds the robot
+# with a penalty per step instead of ending the episode, and the goal disk spans the
+# passage's end; with the env's strict defaults no probe ever found a success.
+TASK = {"wall_mode": "slide", "goal_tolerance": 0.11}
+IMAGE, VECTOR = {"obs_type": "image", **TASK}, {"obs_type": "vector", **TASK}
+IMAGE_STEPS, VECTOR_STEPS = 48_000, 60_000  # per seed; the default fits 60 min on 2 CPUs
 QUICK = {"learning_starts": 200, "log_interval": 100}
 VARIANTS = {
     "ddpg-image": Variant(
-        "DDPG, images (the paper)", "DDPG", PAPER_DDPG, IMAGE, 40_000, 1_200, num_envs=4
+        "DDPG, images (the paper)", "DDPG", PAPER_DDPG, IMAGE, IMAGE_STEPS, 1_200, num_envs=4
     ),
     "td3-image": Variant(
-        "TD3, images", "TD3", {**PAPER_DDPG, **TD3_CHANGES}, IMAGE, 40_000, 1_200, num_envs=4
+        "TD3, images", "TD3", {**PAPER_DDPG, **TD3_CHANGES}, IMAGE, IMAGE_STEPS, 1_200, num_envs=4
     ),
     "ddpg-vector": Variant(
         "DDPG, vectors",
         "DDPG",
         {**PAPER_DDPG, "batch_size": 64},
         VECTOR,
-        40_000,
+        VECTOR_STEPS,
         1_200,
         num_envs=4,
     ),
@@ -64,7 +69,7 @@ VARIANTS = {
         "TD3",
         {**PAPER_DDPG, **TD3_CHANGES, "batch_size": 64},
         VECTOR,
-        40_000,
+        VECTOR_STEPS,
         1_200,
         num_envs=4,
     ),
@@ -75,7 +80,7 @@ FILM_SPEED = 0.015  # obstacle speed of the Fig. 4 episode
 
 def runs(quick: bool, seeds: int) -> list[RunSpec]:
     params = {
-        "stage_updates": 20 if quick else 200,
+        "stage_updates": 20 if quick else 240,  # 48k image steps on 4 envs: 50 stages
         "eval_episodes": int(os.environ.get("RLCORE_OBSTACLE_EVAL", 10 if quick else 100)),
         "quick": quick,
     }

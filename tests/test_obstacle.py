@@ -228,6 +228,22 @@ def test_vector_env_autoreset_keeps_the_final_obs(obs_type):
         assert not np.array_equal(info["final_obs"][i], fresh)
 
 
+def test_wall_slide_mode_holds_the_robot_and_penalises():
+    """Bug caught: wall_mode="slide" ending the episode, letting the robot through the wall,
+    or not charging the per-step wall penalty."""
+    env = gym.make(ENV_ID, obs_type="vector", wall_mode="slide", obstacle_speed=0.0)
+    env.reset(seed=0)
+    c = env.unwrapped.core
+    for _ in range(10):  # straight across the passage, far past the wall
+        _, r, term, trunc, info = env.step(np.array([1.0, -1.0], np.float32))
+        assert not term and not trunc
+    assert info["wall"] and not info["collision"]
+    assert abs(info["deviation"] - c.clearance) < 1e-9  # held on the wall
+    assert r < REWARD_DEFAULTS["wall"] + 1e-9 and r > REWARD_DEFAULTS["wall"] - 0.2
+    with pytest.raises(ValueError, match="wall_mode"):
+        DynamicObstacleCore(wall_mode="bounce")
+
+
 def test_bad_arguments_name_the_field():
     """Bug caught: silent acceptance of impossible settings or reset options."""
     with pytest.raises(ValueError, match="obs_type"):
