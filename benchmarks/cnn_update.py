@@ -1,4 +1,4 @@
-"""Wall time of one DDPG update with the image nets, and the share spent in convolutions.
+"""Wall time of one DDPG / TD3 update with the image nets, and the share spent in convolutions.
 
 DDPG on `rlcore/DynamicObstacle-v0` images (4 x 64 x 64, the nets of rlcore.nn: 3 conv
 layers of 32 filters, FC 200-200), replay filled with random-action transitions, then
@@ -22,15 +22,16 @@ from torch.profiler import ProfilerActivity, profile
 
 import envs  # noqa: F401  (registers the rlcore ids)
 from rlcore.ddpg import DDPG
+from rlcore.td3 import TD3
 
 CONV_OPS = ("conv", "convolution")  # aten::conv2d, aten::mkldnn_convolution, ..._backward
 
 
-def make_agent(batch_size: int) -> DDPG:
+def make_agent(batch_size: int, algorithm: str = "DDPG") -> DDPG:
     venv = gym.make_vec(
         "rlcore/DynamicObstacle-v0", num_envs=16, vectorization_mode="vector_entry_point"
     )
-    agent = DDPG(
+    agent = {"DDPG": DDPG, "TD3": TD3}[algorithm](
         venv,
         seed=0,
         batch_size=batch_size,
@@ -68,6 +69,7 @@ def conv_share(agent: DDPG, n: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[16, 64])
+    parser.add_argument("--algorithms", nargs="+", default=["DDPG", "TD3"])
     parser.add_argument("--updates", type=int, default=20, help="per timing repeat")
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
@@ -75,13 +77,17 @@ def main() -> None:
         f"torch {torch.__version__}, {torch.get_num_threads()} thread(s), load average "
         f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
     )
-    print("| batch | ms / update (wall) | ms / update (CPU) | share in convolutions |")
-    print("| ---: | ---: | ---: | ---: |")
-    for b in args.batch_sizes:
-        agent = make_agent(b)
-        wall, cpu = time_update(agent, args.repeats, args.updates)
-        share = conv_share(agent, args.updates)
-        print(f"| {b} | {wall * 1e3:.1f} | {cpu * 1e3:.1f} | {share:.0%} |", flush=True)
+    print("| algorithm | batch | ms / update (wall) | ms / update (CPU) | share in convolutions |")
+    print("| --- | ---: | ---: | ---: | ---: |")
+    for algorithm in args.algorithms:
+        for b in args.batch_sizes:
+            agent = make_agent(b, algorithm)
+            wall, cpu = time_update(agent, args.repeats, args.updates)
+            share = conv_share(agent, args.updates)
+            print(
+                f"| {algorithm} | {b} | {wall * 1e3:.1f} | {cpu * 1e3:.1f} | {share:.0%} |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
