@@ -1,4 +1,5 @@
-"""rlcore: from-scratch PyTorch reinforcement learning — REINFORCE, Double DQN, DDPG, TD3.
+"""rlcore: from-scratch PyTorch reinforcement learning — REINFORCE, Double DQN, DDPG, TD3,
+and `Population` (many seeds of one of them trained together).
 
 The names below are imported on first use (PEP 562 module `__getattr__`), so that
 `import rlcore.stats` (numpy only) does not import torch.
@@ -24,6 +25,7 @@ _EXPORTS = {
     "REINFORCEConfig": "rlcore.config",
     "TD3Config": "rlcore.config",
     "EvalResult": "rlcore.evaluation",
+    "Population": "rlcore.population",
     "evaluate": "rlcore.evaluation",
     "ReplayBuffer": "rlcore.buffers",
     "hard_update": "rlcore.targets",
@@ -38,6 +40,7 @@ if TYPE_CHECKING:
     from rlcore.dqn import DQN
     from rlcore.evaluation import EvalResult, evaluate
     from rlcore.guard import DivergenceError
+    from rlcore.population import Population
     from rlcore.reinforce import REINFORCE
     from rlcore.targets import hard_update, soft_update
     from rlcore.td3 import TD3
@@ -78,6 +81,7 @@ __all__ = [
     "DQNConfig",
     "DivergenceError",
     "EvalResult",
+    "Population",
     "REINFORCEConfig",
     "ReplayBuffer",
     "TD3Config",

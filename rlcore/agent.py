@@ -268,6 +268,30 @@ class Agent:
         checkpoint_every: int | None = None,
     ):
         """Train for `total_timesteps` more environment steps; counting continues across calls."""
+        session = self.begin_learn(
+            total_timesteps,
+            callback=callback,
+            progress_bar=progress_bar,
+            log_dir=log_dir,
+            checkpoint_every=checkpoint_every,
+        )
+        try:
+            self._learn_loop(session)
+        finally:
+            self.end_learn(session)
+        return self
+
+    def begin_learn(
+        self,
+        total_timesteps: int,
+        *,
+        callback: Callback | None = None,
+        progress_bar: bool = False,
+        log_dir: str | os.PathLike | None = None,
+        checkpoint_every: int | None = None,
+    ) -> LearnSession:
+        """learn()'s set-up: checks, logger, the LearnSession (rlcore.population drives
+        several agents' loops with it, then calls end_learn)."""
         if not isinstance(total_timesteps, (int, np.integer)) or total_timesteps < 0:
             raise ValueError(
                 f"total_timesteps must be a non-negative integer, got {total_timesteps!r}"
@@ -290,15 +314,15 @@ class Agent:
             ),
             checkpoint_every=checkpoint_every,
         )
-        flushing = self.config.flush_denormal and torch.set_flush_denormal(True)
-        try:
-            self._learn_loop(self._session)
-        finally:
-            if flushing:
-                torch.set_flush_denormal(False)
-            self._session.progress.close(self.num_timesteps - self._session.start)
-            self.logger.close()
-        return self
+        self._session.flushing = self.config.flush_denormal and torch.set_flush_denormal(True)
+        return self._session
+
+    def end_learn(self, session: LearnSession) -> None:
+        """learn()'s tear-down: denormal mode, progress bar, log files."""
+        if session.flushing:
+            torch.set_flush_denormal(False)
+        session.progress.close(self.num_timesteps - session.start)
+        self.logger.close()
 
     def _learn_loop(self, session: LearnSession) -> None:
         raise NotImplementedError
@@ -521,6 +545,7 @@ class LearnSession:
         self.next_checkpoint = None if checkpoint_every is None else self.start + checkpoint_every
         self.t0 = time.perf_counter()
         self.last_rate_mark = (self.t0, self.start)
+        self.flushing = False  # whether learn() turned denormal flushing on
 
     def after_step(self) -> bool:
         """Progress, periodic checkpoints and the callback; False means stop."""

@@ -80,6 +80,27 @@ class ReplayBuffer:
         return self.size
 
     @property
+    def storage(self) -> torch.Tensor:
+        """The ring, (capacity, width) float32 rows [obs | action | reward | terminated |
+        next_obs] (packed buffers only)."""
+        if not self.packed:
+            raise ValueError(
+                "ReplayBuffer.storage: only buffers of float32 observations are packed"
+            )
+        return self._data
+
+    def rehome(self, data: torch.Tensor) -> None:
+        """Move the ring into `data`, a zeroed tensor shaped like `storage` on the buffer's
+        device (one member's slice of rlcore.population's stacked buffers)."""
+        if data.shape != self.storage.shape or data.device != self.device:
+            raise ValueError(
+                f"ReplayBuffer.rehome: needs a {tuple(self._data.shape)} tensor on {self.device}"
+            )
+        data[: self.size] = self._data[: self.size]  # rows past size are never read
+        self._data = data
+        self._host = data.numpy() if self.device.type == "cpu" else None
+
+    @property
     def nbytes(self) -> int:
         total = self._data.numel() * self._data.element_size()
         if not self.packed:

@@ -151,10 +151,11 @@ class DDPG(OffPolicyAgent):
         self.critic_optimizer = Adam(
             self.critic, cfg.critic_lr, weight_decay=cfg.critic_weight_decay
         )
-        self._target_params = [
-            FlatParameters(self.actor_target, grads=False).data,
-            FlatParameters(self.critic_target, grads=False).data,
+        self.target_flats = [
+            FlatParameters(self.actor_target, grads=False),
+            FlatParameters(self.critic_target, grads=False),
         ]
+        self._target_params = [flat.data for flat in self.target_flats]
         self._online_params = [self.actor_optimizer.flat.data, self.critic_optimizer.flat.data]
         # Where the gradients come from: hand-written (rlcore.nn) where the networks allow.
         self.manual_backward = self._has_manual_backward()
@@ -235,9 +236,15 @@ class DDPG(OffPolicyAgent):
         return self._to_env(y), y
 
     def _explore(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        cfg = self.config
         with torch.no_grad():
             y = self.actor.forward_normalized(self.obs_to_tensor(obs)).cpu().numpy()
+        return self.explore_from(y)
+
+    def explore_from(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The behaviour policy around actor outputs y = mu(s) in [-1, 1], (num_envs, A):
+        noise and epsilon-random actions from the agent's generator (rlcore.population
+        computes y for all its members in one batched pass)."""
+        cfg = self.config
         scale = current_scale(cfg.noise_schedule, self.num_timesteps)
         if scale > 0.0 and cfg.action_noise > 0.0:
             y = y + self.noise.sample(self.rng, scale)

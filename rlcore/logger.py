@@ -103,6 +103,11 @@ class MetricsLogger:
         self.recent_returns.extend(state.get("recent_returns", []))
 
 
+def _shown_return(value: float | str) -> str:
+    """A number with two decimals; a text (a population's mean [min, max]) as it is."""
+    return value if isinstance(value, str) else f"{value:.2f}"
+
+
 class Progress:
     """A tqdm.auto bar (works in notebooks) showing steps/s and the recent episode return.
 
@@ -131,7 +136,8 @@ class Progress:
         self._shown = done
         rate = done / max(now - self._start, 1e-9)
         self.bar.set_postfix(
-            {"steps/s": f"{rate:,.0f}", "return": f"{self.recent_return():.2f}"}, refresh=False
+            {"steps/s": f"{rate:,.0f}", "return": _shown_return(self.recent_return())},
+            refresh=False,
         )
         self._last = now
 

@@ -118,29 +118,68 @@ class OffPolicyAgent(Agent):
     # --- the loop -------------------------------------------------------------------------
 
     def _learn_loop(self, session: LearnSession) -> None:
-        cfg = self.config
         stepper = self._get_stepper()
         running = self.num_timesteps < session.target
         while running:
-            obs = stepper.observe()
-            if self.num_timesteps < cfg.learning_starts:
-                env_actions, stored = self._random_actions(self.num_envs)
-            else:
-                env_actions, stored = self._explore(obs)
-                check_actions(env_actions, self.num_timesteps, self.algorithm)
-            step = stepper.step(env_actions)
-            self._store(step, stored)
-            self.num_timesteps += int(np.count_nonzero(step.valid))  # real transitions only
-            self._vector_steps += 1
-            if step.episodes:
-                for episode in step.episodes:
-                    self._episode_finished(episode)
-                self._on_episode_end(step.done)
+            self.step_env(*self.behaviour_actions(stepper.observe()))
             self._train_if_due()
-            self._on_step()
-            if self.num_timesteps >= self._next_log:
-                self._flush_metrics()
-            running = session.after_step()
+            running = self.finish_step(session)
+
+    # The loop's phases, public for rlcore.population, which runs them for all its members
+    # with the acting and the update batched: step_env, then train_due / _train, then
+    # finish_step.
+
+    def current_obs(self) -> np.ndarray:
+        """The observations (num_envs, ...) the next step acts on (resets where needed)."""
+        return self._get_stepper().observe()
+
+    def behaviour_actions(
+        self, obs: np.ndarray, policy_output: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(env actions, actions to store): uniform random before learning_starts, else the
+        exploration policy; `policy_output` is the policy's output on obs when the caller
+        computed it already (DDPG's explore_from)."""
+        if self.num_timesteps < self.config.learning_starts:
+            return self._random_actions(self.num_envs)
+        if policy_output is None:
+            return self._explore(obs)
+        return self.explore_from(policy_output)
+
+    def explore_from(self, policy_output: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """_explore with the policy's output on the observations given."""
+        raise NotImplementedError
+
+    def step_env(self, env_actions: np.ndarray, stored: np.ndarray) -> None:
+        """One env step with these actions: store, count, record finished episodes."""
+        if self.num_timesteps >= self.config.learning_starts:
+            check_actions(env_actions, self.num_timesteps, self.algorithm)
+        step = self._get_stepper().step(env_actions)
+        self._store(step, stored)
+        self.num_timesteps += int(np.count_nonzero(step.valid))  # real transitions only
+        self._vector_steps += 1
+        if step.episodes:
+            for episode in step.episodes:
+                self._episode_finished(episode)
+            self._on_episode_end(step.done)
+
+    def finish_step(self, session: LearnSession) -> bool:
+        """After the update: per-step hook, metrics, session bookkeeping; False: stop."""
+        self._on_step()
+        if self.num_timesteps >= self._next_log:
+            self._flush_metrics()
+        return session.after_step()
+
+    @property
+    def metrics_due(self) -> bool:
+        """True when finish_step() will write a metrics row."""
+        return self.num_timesteps >= self._next_log
+
+    def add_metric_values(self, name: str, values: torch.Tensor) -> None:
+        """Queue already-reduced values (1-D, one per update) of metric `name`."""
+        queue = self._pending.get(name)
+        if queue is None:
+            queue = self._pending[name] = _MetricQueue(None)
+        queue.scalars.append(values)
 
     def _store(self, step, stored_actions: np.ndarray) -> None:
         valid = step.valid
@@ -156,14 +195,24 @@ class OffPolicyAgent(Agent):
             )
 
     def _train_if_due(self) -> None:
+        if self.train_due():
+            self.train_round()
+
+    def train_round(self) -> None:
+        """One round of `gradient_steps` updates (counted)."""
+        self.count_train_round()
+        self._train(self.config.gradient_steps)
+
+    def train_due(self) -> bool:
         """A round after every `train_freq` vector steps once past learning_starts (SB3)."""
         cfg = self.config
         if self._vector_steps % cfg.train_freq or self.num_timesteps <= cfg.learning_starts:
-            return
-        if len(self.buffer) < cfg.batch_size or cfg.gradient_steps == 0:
-            return  # nothing to learn from yet: skip, don't queue
+            return False
+        # nothing to learn from yet: skip, don't queue
+        return len(self.buffer) >= cfg.batch_size and cfg.gradient_steps > 0
+
+    def count_train_round(self) -> None:
         self._train_rounds += 1
-        self._train(cfg.gradient_steps)
 
     def _flush_metrics(self) -> None:
         extra: dict[str, Any] = {}

@@ -54,6 +54,29 @@ class FlatParameters:
                     self._grad_views.append(p.grad)
                 offset += n
 
+    @torch.no_grad()
+    def rehome(self, data: torch.Tensor, grad: torch.Tensor | None = None) -> None:
+        """Move the parameters (and gradients) into `data` (and `grad`): 1-D tensors of
+        `numel` elements, e.g. one member's row of rlcore.population's stacked storage.
+
+        `self.data` and `self.grad` keep their identity (`Tensor.set_`), so whoever holds
+        them (an agent's soft-update lists) still sees the parameters.
+        """
+        if data.shape != self.data.shape or (grad is not None and grad.shape != self.data.shape):
+            raise ValueError(f"FlatParameters.rehome: needs 1-D tensors of {self.numel} elements")
+        data.copy_(self.data)
+        self.data.set_(data)
+        if grad is not None and self.grad is not None:
+            grad.copy_(self.grad)
+            self.grad.set_(grad)
+        offset = 0
+        for k, p in enumerate(self.params):
+            n = p.numel()
+            p.data = self._views[k] = self.data[offset : offset + n].view_as(p)
+            if self._grad_views:
+                p.grad = self._grad_views[k] = self.grad[offset : offset + n].view_as(p)
+            offset += n
+
     def zero_grad(self) -> None:
         if self.grad is None:
             raise RuntimeError("FlatParameters: built with grads=False")
@@ -168,6 +191,32 @@ class Adam:
         self.step_count.copy_(state["step"])
         self.exp_avg.copy_(state["exp_avg"])
         self.exp_avg_sq.copy_(state["exp_avg_sq"])
+
+
+@torch.no_grad()
+def step_all(optimizers: list[Adam]) -> None:
+    """`opt.step()` for every optimiser of the list (a population's members, one network
+    each), in one fused kernel call where the device has it: the same result, element for
+    element, as stepping each alone."""
+    first = optimizers[0]
+    same = all(
+        (o.lr, o.betas, o.eps, o.weight_decay)
+        == (first.lr, first.betas, first.eps, first.weight_decay)
+        for o in optimizers
+    )
+    if not (first._fused and same):
+        for opt in optimizers:
+            opt.step()
+        return
+    torch._foreach_add_([o.step_count for o in optimizers], first._one)
+    beta1, beta2 = first.betas
+    torch._fused_adam_(
+        [o.flat.data for o in optimizers], [o.flat.grad for o in optimizers],
+        [o.exp_avg for o in optimizers], [o.exp_avg_sq for o in optimizers], [],
+        [o.step_count for o in optimizers], amsgrad=False, lr=first.lr, beta1=beta1,
+        beta2=beta2, weight_decay=first.weight_decay, eps=first.eps, maximize=False,
+        grad_scale=None, found_inf=None,
+    )  # fmt: skip
 
 
 @torch.no_grad()

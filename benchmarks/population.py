@@ -1,0 +1,255 @@
+"""Population throughput: N seeds trained together (rlcore.Population) vs single-seed runs.
+
+Run: `python -m benchmarks.population [--quick] [--repeats N] [--sizes 1,2,4,8,16]
+[--sb3] [--out benchmarks/results]`.
+
+Kept apart from benchmarks/speed.py (rlcore vs SB3, one seed): here every number is a
+ratio to a single-seed rlcore run made just before it: per repeat and population size, a
+single-seed run and then the population (a loaded host drifts). Steady-state rate: the
+clock runs over a fixed window of steps (per member) that starts after learning_starts
+(speed.py's window), marked on member 0 (all members step in lockstep).
+
+- throughput(N) = N * population steps/s / single steps/s: seed-steps per second against
+  N sequential single runs (> 1: the population is faster);
+- wall(N) = single steps/s / population steps/s: the population's time to train N seeds
+  against one single-seed run of the same length.
+Medians over repeats of these neighbouring-run ratios; one thread per process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import gymnasium as gym
+import torch
+
+from rlcore import DQN, TD3, Population
+
+torch.set_num_threads(1)
+
+# benchmarks.speed's TD3 Pendulum case: [64, 64], batch 64, lr 1e-3, tau 0.005, noise 0.1.
+TD3_SETTINGS = dict(
+    actor_hidden=(64, 64),
+    critic_hidden=(64, 64),
+    batch_size=64,
+    learning_starts=1000,
+    buffer_size=1_000_000,
+    actor_lr=1e-3,
+    critic_lr=1e-3,
+    tau=0.005,
+    action_noise=0.1,
+    device="cpu",
+)
+# benchmarks.speed's Double DQN CartPole case: SB3 2.x DQN defaults (epsilon over 10% of
+# a 6000-step run).
+DQN_SETTINGS = dict(
+    double=True,
+    learning_rate=1e-4,
+    buffer_size=1_000_000,
+    learning_starts=100,
+    batch_size=32,
+    tau=1.0,
+    gamma=0.99,
+    train_freq=4,
+    gradient_steps=1,
+    target_update_interval=10_000,
+    exploration_schedule=((0, 1.0), (600, 0.05)),
+    max_grad_norm=10.0,
+    hidden=(64, 64),
+    loss="huber",
+    device="cpu",
+)
+
+
+def _timed_rate(learner, first, start: int, steps: int) -> float:
+    """Steps/s of `first` (a member, or the agent itself) over [start, start + steps)."""
+    marks = {}
+
+    def mark(agent) -> None:
+        if agent is first and agent.num_timesteps in (start, start + steps):
+            marks[agent.num_timesteps] = time.perf_counter()
+
+    learner.learn(start + steps, callback=mark)
+    return steps / (marks[start + steps] - marks[start])
+
+
+def _memory_per_member(population: Population) -> dict:
+    """Bytes per member: replay ring, and networks with their gradients and Adam moments."""
+    m = population[0]
+    nets = sum(
+        t.numel() * t.element_size()
+        for name, obj in m._state_objects().items()
+        for t in obj.state_dict().values()
+        if torch.is_tensor(t)
+    )
+    grads = sum(p.numel() * 4 for p in m.policy.parameters())
+    return {"replay_bytes": m.buffer.nbytes, "network_state_bytes": nets + grads}
+
+
+def td3_case(sizes, repeats: int, window: int, start: int) -> dict:
+    rows = {n: {"single": [], "rate": [], "throughput": [], "wall": []} for n in sizes}
+    memory = None
+    for r in range(repeats):
+        for n in sizes:
+            agent = TD3(gym.make("Pendulum-v1"), seed=100 * r, **TD3_SETTINGS)
+            single = _timed_rate(agent, agent, start, window)
+            del agent
+            seeds = [100 * r + k for k in range(n)]
+            population = Population(TD3, "Pendulum-v1", seeds, **TD3_SETTINGS)
+            rate = _timed_rate(population, population[0], start, window)
+            row = rows[n]
+            row["single"].append(single)
+            row["rate"].append(rate)
+            row["throughput"].append(n * rate / single)
+            row["wall"].append(single / rate)
+            memory = memory or _memory_per_member(population)
+            print(
+                f"repeat {r} N={n:2d}: single {single:.1f} steps/s, population {rate:.1f} per "
+                f"member: throughput x{n * rate / single:.2f} of {n} sequential runs, wall "
+                f"x{single / rate:.2f} of one run (load {os.getloadavg()[0]:.1f})",
+                flush=True,
+            )
+            del population
+    return {
+        "case": "TD3 Pendulum-v1 [64,64] batch 64",
+        "sizes": {
+            n: row | {f"{k}_median": statistics.median(v) for k, v in row.items()}
+            for n, row in rows.items()
+        },
+        "memory_per_member": memory,
+    }
+
+
+def dqn_case(n: int, repeats: int, window: int, start: int) -> dict:
+    throughput, walls = [], []
+    for r in range(repeats):
+        single_agent = DQN(gym.make("CartPole-v1"), seed=100 * r, **DQN_SETTINGS)
+        single = _timed_rate(single_agent, single_agent, start, window)
+        population = Population(DQN, "CartPole-v1", [100 * r + k for k in range(n)], **DQN_SETTINGS)
+        rate = _timed_rate(population, population[0], start, window)
+        throughput.append(n * rate / single)
+        walls.append(single / rate)
+        print(
+            f"repeat {r}: Double DQN single {single:.1f} steps/s, N={n} {rate:.1f} per member "
+            f"(batched: {population.batched}), throughput x{throughput[-1]:.2f}",
+            flush=True,
+        )
+    return {
+        "case": f"Double DQN CartPole-v1, SB3 defaults, {n} seeds",
+        "batched": False,
+        "throughput": throughput,
+        "wall": walls,
+        "throughput_median": statistics.median(throughput),
+        "wall_median": statistics.median(walls),
+    }
+
+
+def sb3_td3_rate(window: int, start: int) -> float | None:
+    """SB3's TD3 on the same case (benchmarks.speed's pair), steps/s; None without SB3."""
+    try:
+        from benchmarks.speed import _run_sb3, _td3_pair, _Window
+    except ImportError:
+        return None
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        return None
+    _, sb3 = _td3_pair(64, 64, 1000)
+    return _run_sb3(lambda: sb3(0), _Window(start, window))
+
+
+def markdown(results: dict, command: str) -> str:
+    m = results["machine"]
+    td3 = results["td3"]
+    lines = [
+        "# Population throughput: N seeds in one process vs single-seed runs",
+        "",
+        f"Command: `{command}`  ",
+        f"Machine: {m['platform']}, {m['cpus']} vCPUs, torch {m['torch']} (1 thread); load "
+        f"average {m['loadavg_start'][0]:.1f} at start, {m['loadavg_end'][0]:.1f} at end.  ",
+        f"{results['repeats']} repeats; medians of same-repeat ratios to a single-seed run "
+        f"(steady state, {results['window']} steps per member from step {results['start']}).",
+        "",
+        f"{td3['case']}:",
+        "",
+        "| members N | single run steps/s | population steps/s per member | throughput vs N "
+        "sequential runs | wall vs one run |",
+        "| ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for n, row in td3["sizes"].items():
+        lines.append(
+            f"| {n} | {row['single_median']:.1f} | {row['rate_median']:.1f} | "
+            f"{row['throughput_median']:.2f}x | {row['wall_median']:.2f}x |"
+        )
+    mem = td3["memory_per_member"]
+    lines += [
+        "",
+        f"Memory per member: replay ring {mem['replay_bytes'] / 1e6:.1f} MB (buffer_size 1e6), "
+        f"networks, targets, gradients and Adam moments {mem['network_state_bytes'] / 1e3:.0f} kB.",
+    ]
+    if results.get("sb3_td3_steps_per_s"):
+        sb3 = results["sb3_td3_steps_per_s"]
+        lines.append("")
+        lines.append(f"SB3 TD3, same case, one seed: {sb3:.1f} steps/s; per seed-step:")
+        for n, row in td3["sizes"].items():
+            lines.append(f"- N={n}: {n * row['rate_median'] / sb3:.2f}x SB3")
+    if "dqn" in results:
+        d = results["dqn"]
+        lines += [
+            "",
+            f"{d['case']} (not batched: members use their own updates in the shared loop): "
+            f"throughput {d['throughput_median']:.2f}x of sequential runs, wall "
+            f"{d['wall_median']:.2f}x of one run.",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="short windows, one repeat")
+    parser.add_argument("--repeats", type=int, default=None, help="default 3 (quick: 1)")
+    parser.add_argument("--sizes", default="1,2,4,8,16", help="population sizes")
+    parser.add_argument("--sb3", action="store_true", help="also time SB3's TD3 once")
+    parser.add_argument("--no-dqn", action="store_true", help="skip the Double DQN case")
+    parser.add_argument("--out", default="benchmarks/results")
+    args = parser.parse_args(argv)
+    repeats = args.repeats or (1 if args.quick else 3)
+    sizes = [int(s) for s in args.sizes.split(",")]
+    window, start = (200, 1100) if args.quick else (500, 1100)
+    results = {
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "torch": torch.__version__,
+            "loadavg_start": os.getloadavg(),
+        },
+        "repeats": repeats,
+        "window": window,
+        "start": start,
+        "td3": td3_case(sizes, repeats, window, start),
+    }
+    if not args.no_dqn:
+        results["dqn"] = dqn_case(8, repeats, 2000 if args.quick else 5000, 1000)
+    if args.sb3:
+        results["sb3_td3_steps_per_s"] = sb3_td3_rate(window, start)
+    results["machine"]["loadavg_end"] = os.getloadavg()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = "population_quick" if args.quick else "population"
+    command = "python -m benchmarks.population " + " ".join(sys.argv[1:] if argv is None else argv)
+    (out / f"{stem}.json").write_text(json.dumps(results, indent=2, default=float))
+    (out / f"{stem}.md").write_text(markdown(results, command.strip()))
+    print(markdown(results, command.strip()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,606 @@
+"""A population: N independent agents of one algorithm and config, trained in one process.
+
+At the network sizes of the papers here an update costs PyTorch dispatches, not FLOPs, so N
+seeds run as N processes pay N times for dispatch. `Population` trains them in lockstep and,
+for DDPG/TD3, stacks the members' networks along a leading dimension: one batched matmul
+serves every member (as `EnsembleCritic` serves the twin critics of one agent).
+
+Nothing is shared between members but that arithmetic. Each member is an ordinary agent built
+with its own seed: its own env instances, replay buffer, networks, optimiser state,
+exploration noise and random streams (it draws its own minibatch indices and target noise),
+so member i follows the single agent with seed i up to floating-point summation order
+(tests/test_population.py). `population[i]` *is* that agent (act, evaluate, q_values, save;
+a saved member loads with `rlcore.load`). Its parameters, gradients and replay ring live in
+rows of the population's stacked tensors (`FlatParameters.rehome`, `ReplayBuffer.rehome`).
+
+The batched update covers DDPG/TD3 with hand-written gradients (MLP nets, no batch norm,
+float observations). Other agents (DQN, batch norm, images) train in the same lockstep loop
+with each member's own update: the same results, no speed-up. REINFORCE members train one
+after the other.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from rlcore.agent import Agent, Callback
+from rlcore.checkpoint import CheckpointError, atomic_write
+from rlcore.logger import Progress
+from rlcore.off_policy import OffPolicyAgent
+from rlcore.optim import step_all
+
+MANIFEST = "population.json"
+
+_IN_PLACE = {torch.relu: torch.relu_, torch.tanh: torch.tanh_}
+
+
+def _activation_backward(grad: torch.Tensor, out: torch.Tensor, fn) -> torch.Tensor:
+    """d/d input of relu / tanh from the activation's output (rlcore.nn's kernels)."""
+    if fn is torch.relu:
+        return torch.ops.aten.threshold_backward(grad, out, 0)
+    return torch.ops.aten.tanh_backward(grad, out)
+
+
+def _algorithm_class(algorithm: str | type[Agent]) -> type[Agent]:
+    from rlcore import ddpg, dqn, reinforce, td3  # noqa: F401  (each registers its class)
+
+    if isinstance(algorithm, type) and issubclass(algorithm, Agent):
+        return algorithm
+    cls = Agent.registry.get(algorithm)
+    if cls is None:
+        raise ValueError(
+            f"Population: unknown algorithm {algorithm!r} (known: {', '.join(sorted(Agent.registry))})"
+        )
+    return cls
+
+
+def _env_factory(env: Any) -> Callable[[], Any]:
+    if isinstance(env, str):
+        return lambda: env  # each member's Agent makes its own instance from the id
+    if callable(env) and not hasattr(env, "step"):
+        return env
+    raise TypeError(
+        "Population: env must be an env id or a factory (a callable returning a new env), "
+        f"got {type(env).__name__}: every member needs its own env instances"
+    )
+
+
+class Population:
+    """`Population(algorithm, env, seeds, config=None, *, device="auto", **overrides)`.
+
+    `algorithm`: a class (`rlcore.TD3`) or its name ("TD3"); `env`: an id or a factory
+    called once per member; `seeds`: one member per seed; `config` / `overrides` as for the
+    algorithm. `learn(n)` trains every member for n more steps.
+    """
+
+    def __init__(
+        self,
+        algorithm: str | type[Agent],
+        env: Any,
+        seeds: Sequence[int],
+        config: Any = None,
+        *,
+        device: str | torch.device = "auto",
+        **overrides: Any,
+    ) -> None:
+        seeds = [int(s) for s in seeds]
+        if not seeds:
+            raise ValueError("Population needs at least one seed")
+        if len(set(seeds)) != len(seeds):
+            raise ValueError(f"Population: seeds must differ (one member each), got {seeds}")
+        cls = _algorithm_class(algorithm)
+        make = _env_factory(env)
+        members = [cls(make(), config, seed=s, device=device, **overrides) for s in seeds]
+        self._adopt(members)
+
+    @classmethod
+    def from_members(cls, members: Sequence[Agent]) -> Population:
+        """A population of agents already built (one algorithm and config, own envs)."""
+        population = cls.__new__(cls)
+        population._adopt(list(members))
+        return population
+
+    def _adopt(self, members: list[Agent]) -> None:
+        first = members[0]
+        for m in members:
+            if type(m) is not type(first) or m.config != first.config:
+                raise ValueError("Population: members must share one algorithm and config")
+        if len({id(m.env) for m in members}) != len(members):
+            raise ValueError("Population: members must not share an env instance")
+        self.members = members
+        self.engine = BatchedActorCritic.build(members)
+
+    # --- the members ------------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return len(self.members)
+
+    def __getitem__(self, i: int) -> Agent:
+        return self.members[i]
+
+    def __iter__(self):
+        return iter(self.members)
+
+    def member(self, i: int) -> Agent:
+        """Member i: an ordinary agent of the algorithm (act, evaluate, save, ...)."""
+        return self.members[i]
+
+    @property
+    def seeds(self) -> list[int]:
+        return [m.seed for m in self.members]
+
+    @property
+    def algorithm(self) -> str:
+        return self.members[0].algorithm
+
+    @property
+    def batched(self) -> bool:
+        """True when the members' acting and updates run as one batched computation."""
+        return self.engine is not None
+
+    def __repr__(self) -> str:
+        return f"Population({self.algorithm}, seeds={self.seeds}, batched={self.batched})"
+
+    # --- training -----------------------------------------------------------------------------
+
+    def learn(
+        self,
+        total_timesteps: int,
+        *,
+        callback: Callback | None = None,
+        progress_bar: bool = False,
+        log_dir: str | os.PathLike | None = None,
+        checkpoint_every: int | None = None,
+    ) -> Population:
+        """Train every member for `total_timesteps` more steps of its own env.
+
+        `log_dir`: each member logs into `log_dir/seed_<seed>`; `callback(agent)` is called
+        for each member after each of its steps (False stops that member).
+        """
+        members = self.members
+        if not isinstance(members[0], OffPolicyAgent):
+            for m in members:  # on-policy: no replay to batch; one after the other
+                m.learn(
+                    total_timesteps,
+                    callback=callback,
+                    progress_bar=progress_bar,
+                    log_dir=None if log_dir is None else Path(log_dir) / f"seed_{m.seed}",
+                    checkpoint_every=checkpoint_every,
+                )
+            return self
+        sessions = [
+            m.begin_learn(
+                total_timesteps,
+                callback=callback,
+                log_dir=None if log_dir is None else Path(log_dir) / f"seed_{m.seed}",
+                checkpoint_every=checkpoint_every,
+            )
+            for m in members
+        ]
+        progress = Progress(
+            int(total_timesteps),
+            progress_bar,
+            f"{self.algorithm} x{len(members)}",
+            recent_return=self._recent_return,
+        )
+        try:
+            self._lockstep(sessions, progress)
+        finally:
+            progress.close(
+                min(m.num_timesteps - s.start for m, s in zip(members, sessions, strict=True))
+            )
+            for m, s in zip(members, sessions, strict=True):
+                m.end_learn(s)
+        return self
+
+    def _recent_return(self) -> str:
+        """Mean and spread (min-max) over members of the recent episode return."""
+        values = [m.logger.recent_return for m in self.members]
+        values = [v for v in values if not math.isnan(v)]
+        if not values:
+            return "nan"
+        return f"{np.mean(values):.1f} [{min(values):.1f}, {max(values):.1f}]"
+
+    def _lockstep(self, sessions, progress: Progress) -> None:
+        """OffPolicyAgent._learn_loop for every member at once, phase by phase."""
+        members, engine = self.members, self.engine
+        n = len(members)
+        running = [m.num_timesteps < s.target for m, s in zip(members, sessions, strict=True)]
+        gradient_steps = members[0].config.gradient_steps
+        while any(running):
+            active = [i for i in range(n) if running[i]]
+            obs = [members[i].current_obs() for i in active]
+            outputs: list[np.ndarray | None] = [None] * len(active)
+            if engine is not None and len(active) == n and engine.batched_acting:
+                outputs = list(engine.policy_outputs(obs))
+            for k, i in enumerate(active):
+                members[i].step_env(*members[i].behaviour_actions(obs[k], outputs[k]))
+            due = [i for i in active if members[i].train_due()]
+            if engine is not None and len(due) == n and engine.in_lockstep():
+                for m in members:
+                    m.count_train_round()
+                engine.train(gradient_steps)
+            else:
+                for i in due:
+                    members[i].train_round()
+            if engine is not None and any(members[i].metrics_due for i in active):
+                engine.hand_over_metrics()
+            for i in active:
+                running[i] = members[i].finish_step(sessions[i])
+            progress.update(
+                min(m.num_timesteps - s.start for m, s in zip(members, sessions, strict=True))
+            )
+
+    # --- checkpoints ----------------------------------------------------------------------------
+
+    def save(
+        self,
+        directory: str | os.PathLike,
+        *,
+        include_buffer: bool = False,
+        allow_mid_episode: bool = False,
+    ) -> Path:
+        """Every member's checkpoint (`member_<i>.pt`, loadable with rlcore.load) plus a
+        manifest, in `directory`; include_buffer=True resumes exactly, as for one agent."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        if self.engine is not None:
+            self.engine.hand_over_metrics()
+        files = []
+        for i, m in enumerate(self.members):
+            name = f"member_{i}.pt"
+            m.save(
+                directory / name,
+                include_buffer=include_buffer,
+                allow_mid_episode=allow_mid_episode,
+            )
+            files.append(name)
+        manifest = {"algorithm": self.algorithm, "seeds": self.seeds, "members": files}
+        text = json.dumps(manifest, indent=1).encode()
+        atomic_write(directory / MANIFEST, lambda f: f.write(text))
+        return directory
+
+    @classmethod
+    def load(
+        cls,
+        directory: str | os.PathLike,
+        env: Any = None,
+        device: str | torch.device = "auto",
+    ) -> Population:
+        """Rebuild a population from `save()`; `env` (an id or a factory) defaults to
+        re-making each member's saved env id."""
+        from rlcore import load as load_agent
+
+        directory = Path(directory)
+        try:
+            manifest = json.loads((directory / MANIFEST).read_text())
+        except (OSError, ValueError) as err:
+            raise CheckpointError(f"{directory}: no readable {MANIFEST} ({err})") from None
+        make = None if env is None else _env_factory(env)
+        members = [
+            load_agent(directory / name, env=None if make is None else make(), device=device)
+            for name in manifest["members"]
+        ]
+        return cls.from_members(members)
+
+
+class _Stacked:
+    """One network of every member as rows of an (N, P) tensor, with per-parameter views
+    (N, *shape) of it (and of the gradients)."""
+
+    def __init__(self, flats: list, grads: bool) -> None:
+        first = flats[0]
+        n, size = len(flats), first.numel
+        device = first.data.device
+        self.data = torch.empty((n, size), device=device)
+        self.grad = torch.zeros((n, size), device=device) if grads else None
+        for i, flat in enumerate(flats):
+            flat.rehome(self.data[i], None if self.grad is None else self.grad[i])
+        self.params, self.grads = [], []
+        offset = 0
+        for p in first.params:
+            k = p.numel()
+            self.params.append(self.data[:, offset : offset + k].view(n, *p.shape))
+            if self.grad is not None:
+                self.grads.append(self.grad[:, offset : offset + k].view(n, *p.shape))
+            offset += k
+        # Ensemble parameters (n_critics, ...) of all members merged to (N * n_critics, ...)
+        # contiguous buffers, for batched matmuls over members x critics (see merged()).
+        self._merged = [
+            torch.empty((n * p.shape[0], *p.shape[1:]), device=device) for p in first.params
+        ]
+        self._merged_src = [
+            m.view(n, *p.shape) for m, p in zip(self._merged, first.params, strict=True)
+        ]
+        self.merged_grads = [torch.empty_like(m) for m in self._merged] if grads else []
+        self.merged_grads_stacked = [
+            m.view(g.shape) for m, g in zip(self.merged_grads, self.grads, strict=True)
+        ]
+
+    def merged(self) -> list[torch.Tensor]:
+        """The parameters copied (one foreach call) into the merged buffers."""
+        torch._foreach_copy_(self._merged_src, self.params)
+        return self._merged
+
+    def write_merged_grads(self) -> None:
+        """merged_grads (written by a batched backward) into the members' .grad."""
+        torch._foreach_copy_(self.grads, self.merged_grads_stacked)
+
+
+class _StackedMetrics:
+    """Per-update metric tensors of all members, (N, ...), reduced per member in batches."""
+
+    def __init__(self, reduce: Callable[[torch.Tensor], torch.Tensor]) -> None:
+        self.reduce = reduce  # (N, ...) -> (N,)
+        self.raw: list[torch.Tensor] = []
+        self.reduced: list[torch.Tensor] = []  # (K, N) blocks
+
+    def add(self, value: torch.Tensor) -> None:
+        self.raw.append(value)
+        if len(self.raw) >= 256:
+            self._fold()
+
+    def _fold(self) -> None:
+        if self.raw:
+            self.reduced.append(torch.stack([self.reduce(v) for v in self.raw]))
+            self.raw = []
+
+    def take(self) -> torch.Tensor | None:
+        self._fold()
+        if not self.reduced:
+            return None
+        values, self.reduced = torch.cat(self.reduced), []
+        return values
+
+
+class BatchedActorCritic:
+    """DDPG/TD3's acting and update (rlcore.ddpg, Algorithm 1 of Fujimoto et al. 2018) for
+    N members at once: the same maths as `DDPG._train` with `HandWrittenGradients`, every
+    matmul batched over members. Each member still draws its own minibatch indices (its
+    buffer's generator) and target noise (its torch generator)."""
+
+    @classmethod
+    def build(cls, members: list[Agent]) -> BatchedActorCritic | None:
+        """The engine, or None when these members need their own updates."""
+        from rlcore.ddpg import DDPG
+
+        first = members[0]
+        if not isinstance(first, DDPG) or first._image_obs or first.config.batch_norm:
+            return None
+        if not all(m.manual_backward for m in members):
+            return None
+        if not getattr(first.buffer, "packed", False):
+            return None
+        if len({m.device for m in members}) != 1:
+            return None
+        return cls(members)
+
+    def __init__(self, members: list) -> None:
+        self.members = members
+        first = members[0]
+        cfg = self.config = first.config
+        self.n = len(members)
+        self.device = first.device
+        # One member acts with its own actor: bit for bit the single agent's actions (a
+        # batched matmul over one row of observations rounds differently from mm).
+        self.batched_acting = self.n > 1
+        self.actor = _Stacked([m.actor_optimizer.flat for m in members], grads=True)
+        self.critic = _Stacked([m.critic_optimizer.flat for m in members], grads=True)
+        self.actor_target = _Stacked([m.target_flats[0] for m in members], grads=False)
+        self.critic_target = _Stacked([m.target_flats[1] for m in members], grads=False)
+        self.actor_fns = [then[0] if then else None for _, _, then in first.actor.net.plan]
+        self.critic_fn = {torch.nn.ReLU: torch.relu, torch.nn.Tanh: torch.tanh}[
+            type(first.critic.act)
+        ]
+        self.n_critics = first.critic.n_critics
+        # Replay: every member's ring as one slice of an (N, capacity, width) tensor.
+        ring = first.buffer.storage
+        self.capacity = ring.shape[0]
+        self.replay = torch.zeros((self.n, *ring.shape), device=self.device)
+        for i, m in enumerate(members):
+            m.buffer.rehome(self.replay[i])
+        self.obs_size, self.action_size = first.buffer.obs_size, first.buffer.action_size
+        b = cfg.batch_size
+        self._idx = torch.empty((self.n, b), dtype=torch.int64, device=self.device)
+        self._offsets = torch.arange(self.n, device=self.device).mul_(self.capacity).unsqueeze(1)
+        self._noise = torch.empty((self.n, b, first.action_dim), device=self.device)
+
+        def const(value: float) -> torch.Tensor:
+            return torch.tensor(value, dtype=torch.float32, device=self.device)
+
+        self._one, self._gamma = const(1.0), const(cfg.gamma)
+        self._policy_noise = const(cfg.target_policy_noise)
+        self._two_over_b = const(2.0 / b)
+        self._grad_q1 = torch.full((self.n, b, 1), -1.0 / b, device=self.device)
+        self.metrics = {
+            "critic_loss": _StackedMetrics(lambda e: e.pow(2).mean(dim=2).sum(dim=1)),
+            "q_mean": _StackedMetrics(lambda q: q.mean(dim=1)),
+            "actor_loss": _StackedMetrics(lambda q1: -q1.mean(dim=1)),
+        }
+
+    # --- acting ---------------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def policy_outputs(self, obs: list[np.ndarray]) -> np.ndarray:
+        """mu(s) in [-1, 1] for each member's observations: (N, num_envs, A)."""
+        x = torch.as_tensor(np.stack(obs), device=self.device).float()
+        x = x.reshape(self.n, x.shape[1], -1)
+        return self._actor_forward(self.actor.params, x, None).cpu().numpy()
+
+    def _actor_forward(self, params, x, inputs: list | None) -> torch.Tensor:
+        """tanh(MLP(x)) for every member, x (N, B, obs_dim); keeps layer inputs if asked."""
+        for k, fn in enumerate(self.actor_fns):
+            if inputs is not None:
+                inputs.append(x)
+            weight, bias = params[2 * k], params[2 * k + 1]
+            x = torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
+            if fn is not None:
+                x = _IN_PLACE[fn](x)
+        return torch.tanh(x)
+
+    # --- the critic over members x critics ------------------------------------------------------
+
+    def _critic_weights(self, stacked: _Stacked) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Each layer's (weight, bias) as (N * n_critics, in, out) / (N * n_critics, 1, out):
+        a member's critics sit in its own row, so the views cannot merge; one copy for all."""
+        merged = stacked.merged()
+        return [(merged[j], merged[j + 1]) for j in range(0, len(merged), 2)]
+
+    def _critic_forward(self, layers, obs, actions, inputs: list | None) -> torch.Tensor:
+        """Q_j(s, a) of every member and critic: (N, n_critics, B)."""
+        n, c = self.n, self.n_critics
+        x = torch.cat([obs, actions], dim=2)
+        x = x.unsqueeze(1).expand(n, c, *x.shape[1:]).reshape(n * c, *x.shape[1:])
+        act = _IN_PLACE[self.critic_fn]
+        for weight, bias in layers[:-1]:
+            if inputs is not None:
+                inputs.append(x)
+            x = act(torch.baddbmm(bias, x, weight))
+        if inputs is not None:
+            inputs.append(x)
+        weight, bias = layers[-1]
+        return torch.baddbmm(bias, x, weight).view(n, c, -1)
+
+    def _critic_backward(self, layers, inputs, grad_q: torch.Tensor) -> None:
+        """EnsembleCritic.backward_cached for every member: writes the critics' .grad."""
+        n, c = self.n, self.n_critics
+        out = self.critic.merged_grads  # (N * n_critics, ...), copied into .grad at the end
+        grad = grad_q.reshape(n * c, -1, 1)
+        for i in range(len(layers) - 1, -1, -1):
+            weight, _ = layers[i]
+            torch.bmm(inputs[i].transpose(1, 2), grad, out=out[2 * i])
+            torch.sum(grad, 1, keepdim=True, out=out[2 * i + 1])
+            if i > 0:
+                grad = _activation_backward(
+                    torch.bmm(grad, weight.transpose(1, 2)), inputs[i], self.critic_fn
+                )
+        self.critic.write_merged_grads()
+
+    def _q1_action_grad(self, obs, action) -> tuple[torch.Tensor, torch.Tensor]:
+        """(Q_1(s, a), d actor_loss / d a) per member: EnsembleCritic.q1_action_grad."""
+        p = self.critic.params
+        fn = self.critic_fn
+        layers = [(p[j][:, 0], p[j + 1][:, 0]) for j in range(0, len(p), 2)]
+        x = torch.cat([obs, action], dim=2)
+        inputs = []
+        for weight, bias in layers[:-1]:
+            inputs.append(x)
+            x = _IN_PLACE[fn](torch.baddbmm(bias, x, weight))
+        inputs.append(x)
+        weight, bias = layers[-1]
+        q1 = torch.baddbmm(bias, x, weight).squeeze(-1)
+        grad = self._grad_q1
+        for i in range(len(layers) - 1, -1, -1):
+            grad = torch.bmm(grad, layers[i][0].transpose(1, 2))
+            if i > 0:
+                grad = _activation_backward(grad, inputs[i], fn)
+        return q1, grad[:, :, obs.shape[2] :]
+
+    def _actor_backward(self, inputs, y, grad_y) -> None:
+        """Actor.backward_cached for every member: writes the actors' .grad."""
+        params, out = self.actor.params, self.actor.merged_grads_stacked
+        grad = torch.ops.aten.tanh_backward(grad_y, y)
+        for k in range(len(self.actor_fns) - 1, -1, -1):
+            torch.bmm(grad.transpose(1, 2), inputs[k], out=out[2 * k])
+            torch.sum(grad, 1, out=out[2 * k + 1])
+            if k > 0:
+                grad = _activation_backward(
+                    torch.bmm(grad, params[2 * k]), inputs[k], self.actor_fns[k - 1]
+                )
+        self.actor.write_merged_grads()
+
+    # --- the update -----------------------------------------------------------------------------
+
+    def _sample(self):
+        b = self.config.batch_size
+        for i, m in enumerate(self.members):
+            torch.randint(0, m.buffer.size, (b,), generator=m.buffer.generator, out=self._idx[i])
+        rows = self.replay.view(-1, self.replay.shape[2])
+        rows = rows.index_select(0, (self._idx + self._offsets).view(-1)).view(self.n, b, -1)
+        o, a = self.obs_size, self.action_size
+        return (
+            rows[..., :o],
+            rows[..., o : o + a],
+            rows[..., o + a],
+            rows[..., o + a + 2 :],
+            rows[..., o + a + 1],
+        )
+
+    @torch.no_grad()
+    def _td_target(self, rewards, next_obs, terminated) -> torch.Tensor:
+        cfg = self.config
+        next_action = self._actor_forward(self.actor_target.params, next_obs, None)
+        if cfg.target_policy_noise > 0.0:
+            b = cfg.batch_size
+            for i, m in enumerate(self.members):
+                torch.randn((b, m.action_dim), generator=m.torch_generator, out=self._noise[i])
+            noise = (self._noise * self._policy_noise).clamp_(
+                -cfg.target_noise_clip, cfg.target_noise_clip
+            )
+            next_action = (next_action + noise).clamp_(-1.0, 1.0)
+        layers = self._critic_weights(self.critic_target)
+        q_next = self._critic_forward(layers, next_obs, next_action, None).min(dim=1).values
+        not_done = self._one - terminated
+        return rewards + self._gamma * not_done * q_next
+
+    def in_lockstep(self) -> bool:
+        """Every member at the same update count (policy_delay is read from one of them)."""
+        first = self.members[0].num_updates
+        return all(m.num_updates == first for m in self.members)
+
+    @torch.no_grad()
+    def train(self, gradient_steps: int) -> None:
+        """`gradient_steps` updates of every member (DDPG._train, batched)."""
+        cfg = self.config
+        members = self.members
+        for _ in range(gradient_steps):
+            obs, actions, rewards, next_obs, terminated = self._sample()
+            y = self._td_target(rewards, next_obs, terminated)
+            layers = self._critic_weights(self.critic)
+            inputs: list[torch.Tensor] = []
+            q = self._critic_forward(layers, obs, actions, inputs)
+            error = q - y.unsqueeze(1)
+            self._critic_backward(layers, inputs, error * self._two_over_b)
+            self.metrics["critic_loss"].add(error)
+            self._descend(self.critic, [m.critic_optimizer for m in members])
+            for m in members:
+                m.num_updates += 1
+            self.metrics["q_mean"].add(q[:, 0])
+            if members[0].num_updates % cfg.policy_delay == 0:
+                self._update_actor(obs)
+
+    def _update_actor(self, obs: torch.Tensor) -> None:
+        actor_inputs: list[torch.Tensor] = []
+        y = self._actor_forward(self.actor.params, obs, actor_inputs)
+        q1, grad_action = self._q1_action_grad(obs, y)
+        self._actor_backward(actor_inputs, y, grad_action)
+        self.metrics["actor_loss"].add(q1)
+        self._descend(self.actor, [m.actor_optimizer for m in self.members])
+        torch._foreach_lerp_(
+            [self.actor_target.data, self.critic_target.data],
+            [self.actor.data, self.critic.data],
+            self.config.tau,
+        )
+
+    def _descend(self, stacked: _Stacked, optimizers) -> None:
+        max_norm = self.config.max_grad_norm
+        if max_norm is not None:  # rlcore.optim.clip_grad_norm, per member
+            norm = torch.linalg.vector_norm(stacked.grad, dim=1, keepdim=True)
+            stacked.grad.mul_(torch.clamp(max_norm / (norm + 1e-6), max=1.0))
+        step_all(optimizers)
+
+    def hand_over_metrics(self) -> None:
+        """Give each member its share of the queued metrics (before it logs a row)."""
+        for name, queue in self.metrics.items():
+            values = queue.take()
+            if values is not None:
+                for i, m in enumerate(self.members):
+                    m.add_metric_values(name, values[:, i])
