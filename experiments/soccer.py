@@ -15,6 +15,10 @@ Every trained agent is tested on fresh random tasks, without obstacles (2-d stat
 straight-line distance, and success against the initial |angle_t| (the paper's "huge arc"
 failures). Success per 100 tasks in training = non-overlapping blocks of 100 episodes.
 
+A reference row trains nothing: the hand-written `envs.soccer.greedy_action` controller
+(the same 4-d observation) on the same kind of tasks, and a search over the robot's own
+dynamics with the full scene (`feasible`) that says which tasks can be solved at all.
+
 Budgets are environment steps (episodes vary in length). RLCORE_SOCCER_BUDGET=N|xF|full
 overrides them (experiments/common.py); RLCORE_SOCCER_EVAL=M tests M tasks per setting.
 """
@@ -29,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.soccer import SoccerNavCore, draw_field
+from envs.soccer import SoccerNavCore, draw_field, first_entry, greedy_action
 from experiments import common
 from experiments.common import Variant
 from experiments.report import (
@@ -53,6 +57,8 @@ BLOCK = 100  # tasks per point of the success curve (the paper's "every 100 task
 TEST_OBSTACLES = (1, 3, 5)  # for the 4-d agents; the 2-d ones are tested with none
 EVAL_TASKS = 300
 TARGET_FREE, TARGET_OBSTACLES = 0.99, 0.95  # ours (issue 12), with 0 and 3 obstacles
+FEASIBILITY_TASKS = {3: 200, 5: 100}  # scenes searched per obstacle count (quick: a fifth;
+# at most RLCORE_SOCCER_EVAL)
 
 PAPER_NET = dict(
     hidden=(7,),
@@ -137,12 +143,24 @@ VARIANTS: dict[str, Variant] = {
         10,
     ),
     "ddqn-free": _variant("Double DQN 2-64-64-3", "DQN", DDQN, {}, 60_000, 20_000, "free", 4),
+    "greedy-reference": _variant(
+        "hand-written greedy controller (reference, not learned)",
+        "greedy",
+        {},
+        {},
+        0,
+        0,
+        "reference",
+        1,
+    ),
 }
 
 
 def runs(quick: bool, seeds: int) -> list[RunSpec]:
     """Every (variant, seed) run; RLCORE_SOCCER_BUDGET overrides the budgets."""
-    return common.run_specs(VARIANTS, paper=NAME, quick=quick, seeds=seeds, env_id=ENV_ID)
+    return common.run_specs(
+        VARIANTS, paper=NAME, quick=quick, seeds=seeds, env_id=ENV_ID, params={"quick": quick}
+    )
 
 
 def _config(spec: RunSpec) -> dict[str, Any]:
@@ -209,6 +227,102 @@ def evaluate_tasks(
         "success_wide_start": float(ok[wide].mean()) if wide.any() else None,
         "tasks": len(rows),
     }
+
+
+def greedy_batch(obs: np.ndarray) -> np.ndarray:
+    """`greedy_action` on each row of a batch of observations."""
+    return np.array([greedy_action(o) for o in np.atleast_2d(obs)])
+
+
+def feasible(
+    core: SoccerNavCore,
+    index: int,
+    max_steps: int = 300,
+    cell: float = 0.05,
+    headings: int = 32,
+) -> bool:
+    """Whether some action sequence takes env `index` of `core` from its pose to its target
+    within `max_steps` without a collision or a wall: breadth-first search over the robot's
+    own step (the chord of each action's arc, as `SoccerNavCore.step`) with the full scene
+    known, states merged on a (cell, cell, 2 pi / headings) grid. Merging can drop a path
+    that was needed, so False may be wrong and the fraction feasible is a lower bound."""
+    goal = core.goal[index][None]
+    obstacles = core.obstacles(index)[None]
+    pos, head = core.pos[index][None].copy(), core.heading[index : index + 1].copy()
+    shape = (
+        int(2 * core.field.wall_half_length / cell) + 2,
+        int(2 * core.field.wall_half_width / cell) + 2,
+        headings,
+    )
+    seen = np.zeros(shape, dtype=bool).reshape(-1)
+    for _ in range(max_steps):
+        a = np.tile(np.arange(3), len(pos))
+        p0, h0 = np.repeat(pos, 3, axis=0), np.repeat(head, 3)
+        direction = h0 + core._half_turn[a]
+        d = core._chord[a][:, None] * np.stack([np.cos(direction), np.sin(direction)], 1)
+        t_goal = first_entry(p0, d, goal, core.goal_tolerance)
+        end = p0 + d
+        blocked = (np.abs(end) > core.bound).any(axis=1)
+        if obstacles.shape[1]:
+            t_obst = first_entry(p0[:, None], d[:, None], obstacles, core.contact_radius).min(1)
+            blocked |= np.isfinite(t_obst) & (t_obst <= t_goal)
+        if (np.isfinite(t_goal) & ~blocked).any():
+            return True
+        end, h = end[~blocked], (h0 + core._turn[a])[~blocked]
+        ix = ((end[:, 0] + core.field.wall_half_length) / cell).astype(int)
+        iy = ((end[:, 1] + core.field.wall_half_width) / cell).astype(int)
+        ih = ((np.mod(h, 2 * np.pi) / (2 * np.pi)) * headings).astype(int) % headings
+        key, first = np.unique((ix * shape[1] + iy) * headings + ih, return_index=True)
+        new = ~seen[key]
+        seen[key[new]] = True
+        pos, head = end[first[new]], h[first[new]]
+        if len(pos) == 0:
+            return False
+    return False
+
+
+def reference_scenes(n_obstacles: int, n_tasks: int, seed: int) -> dict[str, Any]:
+    """`n_tasks` random tasks with `n_obstacles`: the fraction `feasible` finds solvable,
+    and the greedy controller's success on all of them and on the solvable ones."""
+    rng = np.random.default_rng(seed)
+    gen = SoccerNavCore(n_tasks, n_obstacles=n_obstacles)
+    gen.reset_envs(np.ones(n_tasks, dtype=bool), rng, None)
+    ok = np.array([feasible(gen, i) for i in range(n_tasks)])
+    # The greedy controller on the same scenes, all tasks at once.
+    live = np.ones(n_tasks, dtype=bool)
+    success = np.zeros(n_tasks, dtype=bool)
+    for _ in range(gen.max_episode_steps or 300):
+        was_live, before = live.copy(), gen.pos.copy()
+        _, terminated, info = gen.step(greedy_batch(gen.observe()), rng)
+        gen.pos[~was_live] = before[~was_live]
+        success |= was_live & info["is_success"]
+        live &= ~terminated
+        if not live.any():
+            break
+    return {
+        "feasible": float(ok.mean()),
+        "greedy_success": float(success.mean()),
+        "greedy_success_feasible": float(success[ok].mean()) if ok.any() else None,
+        "search_missed": int((success & ~ok).sum()),  # solved by greedy, not by the search
+        "tasks": n_tasks,
+    }
+
+
+def execute_reference(spec: RunSpec) -> dict:
+    """The greedy controller on the test tasks (no obstacles and 1, 3, 5), and the
+    feasibility search on FEASIBILITY_TASKS scenes."""
+    start = time.perf_counter()
+    n_eval = int(os.environ.get("RLCORE_SOCCER_EVAL", EVAL_TASKS))
+    tests = {
+        f"{k}-greedy": evaluate_tasks(greedy_batch, k, k > 0, n_eval, seed=10_000 + spec.seed)
+        for k in (0, *TEST_OBSTACLES)
+    }
+    scale = 5 if spec.params.get("quick") else 1
+    feasibility = {
+        str(k): reference_scenes(k, max(min(n // scale, n_eval), 1), seed=20_000 + k)
+        for k, n in FEASIBILITY_TASKS.items()
+    }
+    return {"tests": tests, "feasibility": feasibility, "wall_s": time.perf_counter() - start}
 
 
 def successive_targets(act, with_obstacles: bool, n_targets: int = 10, seed: int = 0) -> dict:
@@ -292,7 +406,10 @@ def obstacle_scenes(act, n_scenes: int = 2, starts: int = 6, seed: int = 0) -> l
 
 def execute(spec: RunSpec, run_dir: Path) -> dict:
     """Train (obstacle variants: half the budget with 1-2 obstacles, half with 3-5), then
-    test on fresh tasks; seed 0 also records the Fig. 4 / Fig. 5 trajectories."""
+    test on fresh tasks; seed 0 also records the Fig. 4 / Fig. 5 trajectories. The
+    reference variant trains nothing (`execute_reference`)."""
+    if spec.params["task"] == "reference":
+        return execute_reference(spec)
     num_envs = int(spec.params.get("num_envs", 1))
     obstacles = spec.params["task"] == "obstacles"
     config = _config(spec)
@@ -396,6 +513,10 @@ def _per_seed(rs: Sequence[RunResult], key: str, field: str) -> list[float]:
     return [float(v) for v in values if v is not None]
 
 
+def _mean(values: Sequence[float]) -> str:
+    return fmt(float(np.mean(values))) if values else "-"
+
+
 def _first_block(blocks: Sequence[float], level: float) -> float:
     """Episodes until the first block of 100 with success >= level (nan: never)."""
     for i, s in enumerate(blocks):
@@ -477,7 +598,7 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
                     VARIANTS[key].label,
                     k,
                     fmt(np.mean(_per_seed(rs, g, "success"))),
-                    fmt(np.mean(_per_seed(rs, f"{k}-sampled", "success"))),
+                    _mean(_per_seed(rs, f"{k}-sampled", "success")),
                     fmt(np.mean(_per_seed(rs, g, "collision"))),
                     fmt(np.mean(_per_seed(rs, g, "wall"))),
                     fmt(np.mean(_per_seed(rs, g, "timeout"))),
@@ -494,7 +615,16 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
     comparisons = []
     for key, rs in groups.items():
         label = VARIANTS[key].label
-        if VARIANTS[key].params["task"] == "free":
+        if VARIANTS[key].params["task"] == "reference":
+            for k, target in ((0, TARGET_FREE), (3, TARGET_OBSTACLES)):
+                comparisons.append(
+                    Comparison(
+                        f"{label}: success, {k} obstacles",
+                        _per_seed(rs, f"{k}-greedy", "success"),
+                        note=f"target >= {target:.0%} (for the learned agents)",
+                    )
+                )
+        elif VARIANTS[key].params["task"] == "free":
             comparisons.append(
                 Comparison(
                     f"{label}: success, no obstacles",
@@ -516,6 +646,39 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
         doc.comparison("targets", comparisons, caption="greedy actions, per seed")
         for c in comparisons:
             lines.append(f"{c.quantity}: {np.mean(c.ours):.3f} ({c.note})")
+
+    reference = [r for rs in groups.values() for r in rs if "feasibility" in r.metrics]
+    if reference:
+        doc.section(
+            "Which tasks can be solved at all",
+            "Breadth-first search over the robot's own steps with the whole scene known "
+            "(`feasible`: states merged on a 5 cm x 5 cm x 11.25 deg grid, so a lower bound), "
+            "on fresh random tasks; the hand-written greedy controller (4-d observation: "
+            "nearest obstacle only) on the same tasks.",
+        )
+        rows = [
+            [
+                k,
+                f["tasks"],
+                fmt(f["feasible"]),
+                fmt(f["greedy_success"]),
+                fmt(f["greedy_success_feasible"]),
+                f["search_missed"],
+            ]
+            for k, f in reference[0].metrics["feasibility"].items()
+        ]
+        doc.table(
+            "feasibility",
+            [
+                "obstacles",
+                "tasks",
+                "feasible (lower bound)",
+                "greedy success",
+                "greedy success on feasible",
+                "solved by greedy, missed by the search",
+            ],
+            rows,
+        )
 
     arc = []
     for key, rs in groups.items():

@@ -3,13 +3,45 @@
 import numpy as np
 import pytest
 
-from envs.soccer import FORWARD, greedy_action
+from envs.soccer import FORWARD, SoccerNavCore, greedy_action
 from experiments import soccer
 from experiments.runner import RunSpec, run_paper
 
+greedy_batch = soccer.greedy_batch
 
-def greedy_batch(obs):
-    return np.array([greedy_action(o) for o in np.atleast_2d(obs)])
+
+def _scene(start, goal, obstacles):
+    core = SoccerNavCore(1, n_obstacles=len(obstacles))
+    core.reset_envs(
+        np.ones(1, dtype=bool),
+        np.random.default_rng(0),
+        {"start": start, "goal": goal, "obstacles": obstacles},
+    )
+    return core
+
+
+def test_feasible_finds_a_path_around_a_wall_of_obstacles():
+    """A row of obstacles across the straight line (no gap a robot fits through) with the
+    target right behind it: the search must go round; an open field is trivially solvable."""
+    wall = [(0.0, y) for y in np.arange(-0.8, 0.81, 0.16)]
+    assert soccer.feasible(_scene((-1.5, 0.0, 0.0), (0.6, 0.0), wall), 0)
+    assert soccer.feasible(_scene((-1.5, 0.0, np.pi), (1.0, 0.5), [(3.0, 2.0)]), 0)
+
+
+def test_feasible_refuses_an_enclosed_target():
+    """A target inside a closed ring of obstacles (gaps smaller than the robot) cannot be
+    reached: a search that ignored obstacles or merged away the ring would say True."""
+    ring = [(0.4 * np.cos(a), 0.4 * np.sin(a)) for a in np.linspace(0, 2 * np.pi, 20, False)]
+    assert not soccer.feasible(_scene((-2.0, 0.0, 0.0), (0.0, 0.0), ring), 0)
+
+
+def test_reference_scenes_greedy_is_bounded_by_feasible():
+    """Every task the greedy controller solves is one the search finds a path for (a search
+    that pruned too much or mis-modelled the motion would miss some), and greedy solves most
+    of 30 random 3-obstacle tasks."""
+    out = soccer.reference_scenes(3, 30, seed=1)
+    assert out["tasks"] == 30 and out["search_missed"] == 0, out
+    assert out["feasible"] >= out["greedy_success"] > 0.5, out
 
 
 def test_success_blocks_are_non_overlapping_hundreds():
@@ -83,7 +115,10 @@ def test_default_budgets_and_seeds(monkeypatch):
     """5 seeds per configuration by default; obstacle variants train with 1-2 obstacles."""
     monkeypatch.delenv("RLCORE_SOCCER_BUDGET", raising=False)
     specs = soccer.runs(quick=False, seeds=soccer.DEFAULT_SEEDS)
-    assert len(specs) == 5 * len(soccer.VARIANTS)
+    trained = [k for k, v in soccer.VARIANTS.items() if v.trains]
+    assert len(specs) == 5 * len(trained) + (len(soccer.VARIANTS) - len(trained))
     for s in specs:
+        if s.params["task"] == "reference":
+            continue
         expected = [1, 2] if s.params["task"] == "obstacles" else None
         assert s.env_kwargs.get("n_obstacles") == expected, s.run_id
