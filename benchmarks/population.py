@@ -224,7 +224,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     repeats = args.repeats or (1 if args.quick else 3)
     sizes = [int(s) for s in args.sizes.split(",")]
-    window, start = (200, 1100) if args.quick else (500, 1100)
+    window, start = (200, 1100) if args.quick else (300, 1100)
     results = {
         "machine": {
             "platform": platform.platform(),

@@ -105,7 +105,8 @@ class DQN(OffPolicyAgent):
         self.q_target.requires_grad_(False)
         self.optimizer = Adam(self.q_net, cfg.learning_rate)  # flat parameters: rlcore.optim
         self._online_params = [self.optimizer.flat.data]
-        self._target_params = [FlatParameters(self.q_target, grads=False).data]
+        self.target_flats = [FlatParameters(self.q_target, grads=False)]
+        self._target_params = [flat.data for flat in self.target_flats]
         # Where the gradients come from: hand-written (rlcore.nn) where the network allows.
         self.manual_backward = self.q_net.has_manual_backward()
         self._build_buffer((), discrete=True)
@@ -167,13 +168,23 @@ class DQN(OffPolicyAgent):
 
     def _explore(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Epsilon-greedy; the Q-network runs only if some env acts greedily this step."""
-        n = len(obs)
+
+        def greedy() -> np.ndarray:
+            with torch.no_grad():
+                return self.q_net(self.obs_to_tensor(obs)).argmax(dim=1).cpu().numpy()
+
+        return self._epsilon_greedy(len(obs), greedy)
+
+    def explore_from(self, greedy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Epsilon-greedy around greedy actions argmax_a Q(s, a) computed by the caller
+        (rlcore.population, for all its members in one batched pass)."""
+        return self._epsilon_greedy(len(greedy), lambda: greedy)
+
+    def _epsilon_greedy(self, n: int, greedy) -> tuple[np.ndarray, np.ndarray]:
         pick_random = self.rng.random(n) < self.exploration_rate
         a = self.rng.integers(0, self.n_actions, n)
         if not pick_random.all():
-            with torch.no_grad():
-                greedy = self.q_net(self.obs_to_tensor(obs)).argmax(dim=1).cpu().numpy()
-            a = np.where(pick_random, a, greedy)
+            a = np.where(pick_random, a, greedy())
         return a + self.action_start, a
 
     def _train(self, gradient_steps: int) -> None:

@@ -26,10 +26,11 @@ import math
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from rlcore.agent import Agent, Callback
 from rlcore.checkpoint import CheckpointError, atomic_write
@@ -116,7 +117,7 @@ class Population:
         if len({id(m.env) for m in members}) != len(members):
             raise ValueError("Population: members must not share an env instance")
         self.members = members
-        self.engine = BatchedActorCritic.build(members)
+        self.engine = build_engine(members)
 
     # --- the members ------------------------------------------------------------------------
 
@@ -361,37 +362,209 @@ class _StackedMetrics:
         return values
 
 
-class BatchedActorCritic:
+def build_engine(members: list[Agent]):
+    """The batched engine for these members, or None when they need their own updates."""
+    from rlcore.ddpg import DDPG
+    from rlcore.dqn import DQN
+
+    first = members[0]
+    if not all(getattr(m, "manual_backward", False) for m in members):
+        return None
+    if not getattr(getattr(first, "buffer", None), "packed", False):
+        return None
+    if len({m.device for m in members}) != 1:
+        return None
+    if isinstance(first, DDPG) and not first._image_obs and not first.config.batch_norm:
+        return BatchedActorCritic(members)
+    if isinstance(first, DQN):
+        return BatchedDQN(members)
+    return None
+
+
+def _mlp_forward(params, fns, x: torch.Tensor, inputs: list | None) -> torch.Tensor:
+    """An MLP (rlcore.nn.MLP's plan) for every member: x (N, B, in) -> (N, B, out); `fns`
+    is the activation after each layer (None: none); keeps each layer's input if asked."""
+    for k, fn in enumerate(fns):
+        if inputs is not None:
+            inputs.append(x)
+        weight, bias = params[2 * k], params[2 * k + 1]
+        x = torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
+        if fn is not None:
+            x = _IN_PLACE[fn](x)
+    return x
+
+
+def _mlp_backward(stacked: _Stacked, fns, inputs, grad: torch.Tensor) -> None:
+    """MLP.backward_cached for every member: writes the .grad of `stacked`'s members."""
+    params, out = stacked.params, stacked.merged_grads_stacked
+    for k in range(len(fns) - 1, -1, -1):
+        torch.bmm(grad.transpose(1, 2), inputs[k], out=out[2 * k])
+        torch.sum(grad, 1, out=out[2 * k + 1])
+        if k > 0:
+            grad = _activation_backward(torch.bmm(grad, params[2 * k]), inputs[k], fns[k - 1])
+    stacked.write_merged_grads()
+
+
+class _BatchedEngine:
+    """What every batched engine shares: the members' replay rings as slices of one
+    (N, capacity, width) tensor, per-member minibatch sampling, queued metrics."""
+
+    metric_reducers: ClassVar[dict[str, Callable[[torch.Tensor], torch.Tensor]]] = {}
+
+    def __init__(self, members: list) -> None:
+        self.members = members
+        first = members[0]
+        self.config = first.config
+        self.n = len(members)
+        self.device = first.device
+        # One member acts with its own network: bit for bit the single agent's actions (a
+        # batched matmul over one row of observations rounds differently from mm).
+        self.batched_acting = self.n > 1
+        ring = first.buffer.storage
+        self.capacity = ring.shape[0]
+        self.replay = torch.zeros((self.n, *ring.shape), device=self.device)
+        for i, m in enumerate(members):
+            m.buffer.rehome(self.replay[i])
+        self.obs_size, self.action_size = first.buffer.obs_size, first.buffer.action_size
+        self._idx = torch.empty(
+            (self.n, self.config.batch_size), dtype=torch.int64, device=self.device
+        )
+        self._offsets = torch.arange(self.n, device=self.device).mul_(self.capacity).unsqueeze(1)
+        self._one, self._gamma = self._const(1.0), self._const(self.config.gamma)
+        self.metrics = {name: _StackedMetrics(fn) for name, fn in self.metric_reducers.items()}
+
+    def _const(self, value: float) -> torch.Tensor:
+        return torch.tensor(value, dtype=torch.float32, device=self.device)
+
+    def _obs_batch(self, obs: list[np.ndarray]) -> torch.Tensor:
+        x = torch.as_tensor(np.stack(obs), device=self.device).float()
+        return x.reshape(self.n, x.shape[1], -1)
+
+    def _sample(self):
+        """(obs, actions, rewards, next_obs, terminated), each (N, B, ...): member i's rows
+        drawn with member i's buffer generator, as ReplayBuffer.sample draws them."""
+        b = self.config.batch_size
+        for i, m in enumerate(self.members):
+            torch.randint(0, m.buffer.size, (b,), generator=m.buffer.generator, out=self._idx[i])
+        rows = self.replay.view(-1, self.replay.shape[2])
+        rows = rows.index_select(0, (self._idx + self._offsets).view(-1)).view(self.n, b, -1)
+        o, a = self.obs_size, self.action_size
+        return (
+            rows[..., :o],
+            rows[..., o : o + a],
+            rows[..., o + a],
+            rows[..., o + a + 2 :],
+            rows[..., o + a + 1],
+        )
+
+    def in_lockstep(self) -> bool:
+        """Every member at the same update count (schedules are read from one of them)."""
+        first = self.members[0].num_updates
+        return all(m.num_updates == first for m in self.members)
+
+    def _clip_and_step(self, stacked: _Stacked, optimizers) -> None:
+        """rlcore.optim.clip_grad_norm per member (if configured), then Adam for all."""
+        max_norm = self.config.max_grad_norm
+        if max_norm is not None:
+            norm = torch.linalg.vector_norm(stacked.grad, dim=1, keepdim=True)
+            stacked.grad.mul_(torch.clamp(max_norm / (norm + 1e-6), max=1.0))
+        step_all(optimizers)
+
+    def hand_over_metrics(self) -> None:
+        """Give each member its share of the queued metrics (before it logs a row)."""
+        for name, queue in self.metrics.items():
+            values = queue.take()
+            if values is not None:
+                for i, m in enumerate(self.members):
+                    m.add_metric_values(name, values[:, i])
+
+
+class BatchedDQN(_BatchedEngine):
+    """DQN's acting and update (rlcore.dqn, Double DQN target by default) for N members at
+    once: the same maths as `DQN._train` with `HandWrittenGradients`, batched over members.
+    The target-network copies stay each member's own (`DQN._on_step`)."""
+
+    metric_reducers: ClassVar = {}  # "loss" depends on the config: set in __init__
+
+    def __init__(self, members: list) -> None:
+        super().__init__(members)
+        first = members[0]
+        self.q = _Stacked([m.optimizer.flat for m in members], grads=True)
+        self.q_target = _Stacked([m.target_flats[0] for m in members], grads=False)
+        self.fns = [then[0] if then else None for _, _, then in first.q_net.body.plan]
+        b = self.config.batch_size
+        self._factor = self._const(1.0 / b if self.config.loss == "huber" else 2.0 / b)
+        huber = self.config.loss == "huber"
+        self.metrics = {  # in DQN._train's order
+            "loss": _StackedMetrics(
+                (lambda e: F.smooth_l1_loss(e, torch.zeros_like(e), reduction="none").mean(dim=1))
+                if huber
+                else (lambda e: e.pow(2).mean(dim=1))
+            ),
+            "q_mean": _StackedMetrics(lambda q: q.mean(dim=1)),
+        }
+
+    @torch.no_grad()
+    def policy_outputs(self, obs: list[np.ndarray]) -> np.ndarray:
+        """argmax_a Q(s, a) for each member's observations: (N, num_envs)."""
+        return (
+            _mlp_forward(self.q.params, self.fns, self._obs_batch(obs), None)
+            .argmax(dim=2)
+            .cpu()
+            .numpy()
+        )
+
+    @torch.no_grad()
+    def train(self, gradient_steps: int) -> None:
+        """`gradient_steps` updates of every member (DQN._train, batched)."""
+        cfg = self.config
+        b = cfg.batch_size
+        for _ in range(gradient_steps):
+            obs, actions, rewards, next_obs, terminated = self._sample()
+            actions = actions.long()
+            online_in = torch.cat([obs, next_obs], dim=1) if cfg.double else obs
+            inputs: list[torch.Tensor] = []
+            q_online = _mlp_forward(self.q.params, self.fns, online_in, inputs)
+            q_all = q_online[:, :b]
+            q_next_target = _mlp_forward(self.q_target.params, self.fns, next_obs, None)
+            if cfg.double:
+                best = q_online[:, b:].argmax(dim=2, keepdim=True)
+                q_next = q_next_target.gather(2, best).squeeze(2)
+            else:
+                q_next = q_next_target.max(dim=2).values
+            not_done = self._one - terminated
+            y = rewards + self._gamma * not_done * q_next
+            q = q_all.gather(2, actions).squeeze(2)
+            error = q - y
+            if cfg.loss == "huber":
+                grad_q = error.clamp(-1.0, 1.0).mul_(self._factor)
+            else:
+                grad_q = error * self._factor
+            grad_all = torch.zeros_like(q_all).scatter_(2, actions, grad_q[..., None])
+            _mlp_backward(self.q, self.fns, [x[:, :b] for x in inputs], grad_all)
+            self.metrics["loss"].add(error)
+            self._clip_and_step(self.q, [m.optimizer for m in self.members])
+            for m in self.members:
+                m.num_updates += 1
+            self.metrics["q_mean"].add(q)
+
+
+class BatchedActorCritic(_BatchedEngine):
     """DDPG/TD3's acting and update (rlcore.ddpg, Algorithm 1 of Fujimoto et al. 2018) for
     N members at once: the same maths as `DDPG._train` with `HandWrittenGradients`, every
     matmul batched over members. Each member still draws its own minibatch indices (its
     buffer's generator) and target noise (its torch generator)."""
 
-    @classmethod
-    def build(cls, members: list[Agent]) -> BatchedActorCritic | None:
-        """The engine, or None when these members need their own updates."""
-        from rlcore.ddpg import DDPG
-
-        first = members[0]
-        if not isinstance(first, DDPG) or first._image_obs or first.config.batch_norm:
-            return None
-        if not all(m.manual_backward for m in members):
-            return None
-        if not getattr(first.buffer, "packed", False):
-            return None
-        if len({m.device for m in members}) != 1:
-            return None
-        return cls(members)
+    metric_reducers: ClassVar = {
+        "critic_loss": lambda e: e.pow(2).mean(dim=2).sum(dim=1),
+        "q_mean": lambda q: q.mean(dim=1),
+        "actor_loss": lambda q1: -q1.mean(dim=1),
+    }
 
     def __init__(self, members: list) -> None:
-        self.members = members
+        super().__init__(members)
         first = members[0]
-        cfg = self.config = first.config
-        self.n = len(members)
-        self.device = first.device
-        # One member acts with its own actor: bit for bit the single agent's actions (a
-        # batched matmul over one row of observations rounds differently from mm).
-        self.batched_acting = self.n > 1
+        b = self.config.batch_size
         self.actor = _Stacked([m.actor_optimizer.flat for m in members], grads=True)
         self.critic = _Stacked([m.critic_optimizer.flat for m in members], grads=True)
         self.actor_target = _Stacked([m.target_flats[0] for m in members], grads=False)
@@ -401,50 +574,21 @@ class BatchedActorCritic:
             type(first.critic.act)
         ]
         self.n_critics = first.critic.n_critics
-        # Replay: every member's ring as one slice of an (N, capacity, width) tensor.
-        ring = first.buffer.storage
-        self.capacity = ring.shape[0]
-        self.replay = torch.zeros((self.n, *ring.shape), device=self.device)
-        for i, m in enumerate(members):
-            m.buffer.rehome(self.replay[i])
-        self.obs_size, self.action_size = first.buffer.obs_size, first.buffer.action_size
-        b = cfg.batch_size
-        self._idx = torch.empty((self.n, b), dtype=torch.int64, device=self.device)
-        self._offsets = torch.arange(self.n, device=self.device).mul_(self.capacity).unsqueeze(1)
         self._noise = torch.empty((self.n, b, first.action_dim), device=self.device)
-
-        def const(value: float) -> torch.Tensor:
-            return torch.tensor(value, dtype=torch.float32, device=self.device)
-
-        self._one, self._gamma = const(1.0), const(cfg.gamma)
-        self._policy_noise = const(cfg.target_policy_noise)
-        self._two_over_b = const(2.0 / b)
+        self._policy_noise = self._const(self.config.target_policy_noise)
+        self._two_over_b = self._const(2.0 / b)
         self._grad_q1 = torch.full((self.n, b, 1), -1.0 / b, device=self.device)
-        self.metrics = {
-            "critic_loss": _StackedMetrics(lambda e: e.pow(2).mean(dim=2).sum(dim=1)),
-            "q_mean": _StackedMetrics(lambda q: q.mean(dim=1)),
-            "actor_loss": _StackedMetrics(lambda q1: -q1.mean(dim=1)),
-        }
 
     # --- acting ---------------------------------------------------------------------------------
 
     @torch.no_grad()
     def policy_outputs(self, obs: list[np.ndarray]) -> np.ndarray:
         """mu(s) in [-1, 1] for each member's observations: (N, num_envs, A)."""
-        x = torch.as_tensor(np.stack(obs), device=self.device).float()
-        x = x.reshape(self.n, x.shape[1], -1)
-        return self._actor_forward(self.actor.params, x, None).cpu().numpy()
+        return self._actor_forward(self.actor.params, self._obs_batch(obs), None).cpu().numpy()
 
     def _actor_forward(self, params, x, inputs: list | None) -> torch.Tensor:
         """tanh(MLP(x)) for every member, x (N, B, obs_dim); keeps layer inputs if asked."""
-        for k, fn in enumerate(self.actor_fns):
-            if inputs is not None:
-                inputs.append(x)
-            weight, bias = params[2 * k], params[2 * k + 1]
-            x = torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
-            if fn is not None:
-                x = _IN_PLACE[fn](x)
-        return torch.tanh(x)
+        return torch.tanh(_mlp_forward(params, self.actor_fns, x, inputs))
 
     # --- the critic over members x critics ------------------------------------------------------
 
@@ -506,33 +650,9 @@ class BatchedActorCritic:
 
     def _actor_backward(self, inputs, y, grad_y) -> None:
         """Actor.backward_cached for every member: writes the actors' .grad."""
-        params, out = self.actor.params, self.actor.merged_grads_stacked
-        grad = torch.ops.aten.tanh_backward(grad_y, y)
-        for k in range(len(self.actor_fns) - 1, -1, -1):
-            torch.bmm(grad.transpose(1, 2), inputs[k], out=out[2 * k])
-            torch.sum(grad, 1, out=out[2 * k + 1])
-            if k > 0:
-                grad = _activation_backward(
-                    torch.bmm(grad, params[2 * k]), inputs[k], self.actor_fns[k - 1]
-                )
-        self.actor.write_merged_grads()
+        _mlp_backward(self.actor, self.actor_fns, inputs, torch.ops.aten.tanh_backward(grad_y, y))
 
     # --- the update -----------------------------------------------------------------------------
-
-    def _sample(self):
-        b = self.config.batch_size
-        for i, m in enumerate(self.members):
-            torch.randint(0, m.buffer.size, (b,), generator=m.buffer.generator, out=self._idx[i])
-        rows = self.replay.view(-1, self.replay.shape[2])
-        rows = rows.index_select(0, (self._idx + self._offsets).view(-1)).view(self.n, b, -1)
-        o, a = self.obs_size, self.action_size
-        return (
-            rows[..., :o],
-            rows[..., o : o + a],
-            rows[..., o + a],
-            rows[..., o + a + 2 :],
-            rows[..., o + a + 1],
-        )
 
     @torch.no_grad()
     def _td_target(self, rewards, next_obs, terminated) -> torch.Tensor:
@@ -551,11 +671,6 @@ class BatchedActorCritic:
         not_done = self._one - terminated
         return rewards + self._gamma * not_done * q_next
 
-    def in_lockstep(self) -> bool:
-        """Every member at the same update count (policy_delay is read from one of them)."""
-        first = self.members[0].num_updates
-        return all(m.num_updates == first for m in self.members)
-
     @torch.no_grad()
     def train(self, gradient_steps: int) -> None:
         """`gradient_steps` updates of every member (DDPG._train, batched)."""
@@ -570,7 +685,7 @@ class BatchedActorCritic:
             error = q - y.unsqueeze(1)
             self._critic_backward(layers, inputs, error * self._two_over_b)
             self.metrics["critic_loss"].add(error)
-            self._descend(self.critic, [m.critic_optimizer for m in members])
+            self._clip_and_step(self.critic, [m.critic_optimizer for m in members])
             for m in members:
                 m.num_updates += 1
             self.metrics["q_mean"].add(q[:, 0])
@@ -583,24 +698,9 @@ class BatchedActorCritic:
         q1, grad_action = self._q1_action_grad(obs, y)
         self._actor_backward(actor_inputs, y, grad_action)
         self.metrics["actor_loss"].add(q1)
-        self._descend(self.actor, [m.actor_optimizer for m in self.members])
+        self._clip_and_step(self.actor, [m.actor_optimizer for m in self.members])
         torch._foreach_lerp_(
             [self.actor_target.data, self.critic_target.data],
             [self.actor.data, self.critic.data],
             self.config.tau,
         )
-
-    def _descend(self, stacked: _Stacked, optimizers) -> None:
-        max_norm = self.config.max_grad_norm
-        if max_norm is not None:  # rlcore.optim.clip_grad_norm, per member
-            norm = torch.linalg.vector_norm(stacked.grad, dim=1, keepdim=True)
-            stacked.grad.mul_(torch.clamp(max_norm / (norm + 1e-6), max=1.0))
-        step_all(optimizers)
-
-    def hand_over_metrics(self) -> None:
-        """Give each member its share of the queued metrics (before it logs a row)."""
-        for name, queue in self.metrics.items():
-            values = queue.take()
-            if values is not None:
-                for i, m in enumerate(self.members):
-                    m.add_metric_values(name, values[:, i])

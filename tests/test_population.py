@@ -26,6 +26,12 @@ SMALL = dict(
     device="cpu",
 )
 STEPS = 200  # one Pendulum episode: ends at an episode boundary
+DQN_SMALL = dict(hidden=(32, 32), learning_starts=100, buffer_size=5000, train_freq=1, device="cpu")
+CASES = {  # algorithm -> (env id, settings, steps)
+    TD3: ("Pendulum-v1", SMALL, STEPS),
+    DDPG: ("Pendulum-v1", SMALL, STEPS),
+    DQN: ("CartPole-v1", DQN_SMALL, 400),
+}
 
 
 def _tensors(agent) -> dict[str, torch.Tensor]:
@@ -51,14 +57,15 @@ def _assert_same(a, b) -> None:
         assert torch.equal(ta[key], tb[key]), f"{key} differs"
 
 
-@pytest.mark.parametrize("algorithm", [TD3, DDPG])
+@pytest.mark.parametrize("algorithm", [TD3, DDPG, DQN])
 def test_a_population_of_one_trains_bit_for_bit_as_the_single_agent(algorithm):
     """Bug caught: the batched update or the lockstep loop changes the maths or the order
     of any random draw (parameters, Adam moments, replay contents, RNG states, metrics)."""
-    single = algorithm("Pendulum-v1", seed=3, log_interval=100, **SMALL).learn(STEPS)
-    population = Population(algorithm, "Pendulum-v1", [3], log_interval=100, **SMALL)
+    env_id, cfg, steps = CASES[algorithm]
+    single = algorithm(env_id, seed=3, log_interval=100, **cfg).learn(steps)
+    population = Population(algorithm, env_id, [3], log_interval=100, **cfg)
     assert population.batched
-    population.learn(STEPS)
+    population.learn(steps)
     member = population[0]
     _assert_same(single, member)
     assert member.num_updates == single.num_updates > 0
@@ -75,13 +82,14 @@ def test_a_population_of_one_trains_bit_for_bit_as_the_single_agent(algorithm):
         ],
         untimed,
     )
-    assert "critic_loss" in untimed[-1]
+    assert "q_mean" in untimed[-1]
 
 
-def _members_vs_singles(population_seeds, steps=150, **overrides):
-    cfg = {**SMALL, **overrides}
-    singles = [TD3("Pendulum-v1", seed=s, **cfg).learn(steps) for s in population_seeds]
-    population = Population(TD3, "Pendulum-v1", population_seeds, **cfg).learn(steps)
+def _members_vs_singles(population_seeds, steps=150, algorithm=TD3):
+    env_id, cfg, _ = CASES[algorithm]
+    singles = [algorithm(env_id, seed=s, **cfg).learn(steps) for s in population_seeds]
+    population = Population(algorithm, env_id, population_seeds, **cfg).learn(steps)
+    assert population.batched
     return [_max_diff(m, s) for m, s in zip(population, singles, strict=True)]
 
 
@@ -90,10 +98,11 @@ def _members_vs_singles(population_seeds, steps=150, **overrides):
 TOLERANCE = 1e-5
 
 
-def test_member_i_follows_the_single_agent_with_seed_i():
+@pytest.mark.parametrize("algorithm", [TD3, DQN])
+def test_member_i_follows_the_single_agent_with_seed_i(algorithm):
     """Bug caught: members sharing a random stream, a buffer or an env, or a member's
     slice of the stacked tensors mixed up with another's (off by orders of magnitude)."""
-    diffs = _members_vs_singles([5, 0, 9])
+    diffs = _members_vs_singles([5, 0, 9], algorithm=algorithm)
     assert max(diffs) < TOLERANCE, diffs
 
 
@@ -121,10 +130,16 @@ def test_the_equivalence_check_fails_when_members_share_a_random_stream(monkeypa
     assert min(diffs) > 100 * TOLERANCE, diffs  # member 0 too: the others drain its stream
 
 
-def test_the_batched_update_equals_each_members_own_update_from_one_state():
-    """Bug caught: a mistake in the batched maths (target, critic or actor gradient, Adam,
-    Polyak step, per-member clipping) that a short trajectory might not show."""
-    population = Population(TD3, "Pendulum-v1", [1, 2, 4], max_grad_norm=0.5, **SMALL)
+@pytest.mark.parametrize(
+    "algorithm, extra",
+    [(TD3, {}), (DQN, {"double": True, "loss": "huber"}), (DQN, {"double": False, "loss": "mse"})],
+)
+def test_the_batched_update_equals_each_members_own_update_from_one_state(algorithm, extra):
+    """Bug caught: a mistake in the batched maths (target, critic or actor gradient, Q
+    gradient, Adam, Polyak step, per-member clipping) that a short trajectory might not show."""
+    env_id, cfg, _ = CASES[algorithm]
+    cfg = {**cfg, "max_grad_norm": 0.5, **extra}
+    population = Population(algorithm, env_id, [1, 2, 4], **cfg)
     population.learn(150)
     states = [copy.deepcopy(m.state_dict(include_buffer=True)) for m in population]
     population.engine.train(4)  # two critic-only and two actor updates
@@ -170,10 +185,10 @@ def test_a_population_checkpoint_resumes_exactly(tmp_path):
 
 
 def test_unbatched_algorithms_train_in_lockstep_as_their_single_agents():
-    """DQN and DDPG with batch norm run each member's own update in the shared loop;
-    REINFORCE members train one after the other. Bug caught: the loop phases
+    """DQN with a dueling net and DDPG with batch norm run each member's own update in the
+    shared loop; REINFORCE members train one after the other. Bug caught: the loop phases
     (behaviour_actions, step_env, train_due, finish_step) reordered against learn()."""
-    dqn_cfg = dict(learning_starts=100, buffer_size=2000, train_freq=4, device="cpu")
+    dqn_cfg = dict(learning_starts=100, buffer_size=2000, train_freq=4, dueling=True, device="cpu")
     single = DQN("CartPole-v1", seed=2, **dqn_cfg).learn(600)
     population = Population(DQN, "CartPole-v1", [2, 3], **dqn_cfg).learn(600)
     assert not population.batched
