@@ -145,7 +145,7 @@ def dqn_case(n: int, repeats: int, window: int, start: int) -> dict:
         )
     return {
         "case": f"Double DQN CartPole-v1, SB3 defaults, {n} seeds",
-        "batched": False,
+        "batched": population.batched,
         "throughput": throughput,
         "wall": walls,
         "throughput_median": statistics.median(throughput),
@@ -206,8 +206,8 @@ def markdown(results: dict, command: str) -> str:
         d = results["dqn"]
         lines += [
             "",
-            f"{d['case']} (not batched: members use their own updates in the shared loop): "
-            f"throughput {d['throughput_median']:.2f}x of sequential runs, wall "
+            f"{d['case']} (batched: {d['batched']}; {results['dqn_window']} steps per member "
+            f"from step 1000): throughput {d['throughput_median']:.2f}x of sequential runs, wall "
             f"{d['wall_median']:.2f}x of one run.",
         ]
     return "\n".join(lines) + "\n"
@@ -238,7 +238,8 @@ def main(argv: list[str] | None = None) -> None:
         "td3": td3_case(sizes, repeats, window, start),
     }
     if not args.no_dqn:
-        results["dqn"] = dqn_case(8, repeats, 2000 if args.quick else 5000, 1000)
+        results["dqn_window"] = 2000 if args.quick else 3000
+        results["dqn"] = dqn_case(8, repeats, results["dqn_window"], 1000)
     if args.sb3:
         results["sb3_td3_steps_per_s"] = sb3_td3_rate(window, start)
     results["machine"]["loadavg_end"] = os.getloadavg()
