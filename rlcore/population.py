@@ -326,6 +326,13 @@ class _Stacked:
             m.view(g.shape) for m, g in zip(self.merged_grads, self.grads, strict=True)
         ]
 
+        # For MLPs (weights (N, out, in), biases (N, out)): (weight^T, bias (N, 1, out))
+        # per layer, the operands of baddbmm, as views made once.
+        self.linear = [
+            (w.transpose(1, 2), b.unsqueeze(1))
+            for w, b in zip(self.params[0::2], self.params[1::2], strict=True)
+        ]
+
     def merged(self) -> list[torch.Tensor]:
         """The parameters copied (one foreach call) into the merged buffers."""
         torch._foreach_copy_(self._merged_src, self.params)
@@ -381,14 +388,13 @@ def build_engine(members: list[Agent]):
     return None
 
 
-def _mlp_forward(params, fns, x: torch.Tensor, inputs: list | None) -> torch.Tensor:
+def _mlp_forward(stacked: _Stacked, fns, x: torch.Tensor, inputs: list | None) -> torch.Tensor:
     """An MLP (rlcore.nn.MLP's plan) for every member: x (N, B, in) -> (N, B, out); `fns`
     is the activation after each layer (None: none); keeps each layer's input if asked."""
-    for k, fn in enumerate(fns):
+    for (weight_t, bias), fn in zip(stacked.linear, fns, strict=True):
         if inputs is not None:
             inputs.append(x)
-        weight, bias = params[2 * k], params[2 * k + 1]
-        x = torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
+        x = torch.baddbmm(bias, x, weight_t)
         if fn is not None:
             x = _IN_PLACE[fn](x)
     return x
@@ -508,10 +514,7 @@ class BatchedDQN(_BatchedEngine):
     def policy_outputs(self, obs: list[np.ndarray]) -> np.ndarray:
         """argmax_a Q(s, a) for each member's observations: (N, num_envs)."""
         return (
-            _mlp_forward(self.q.params, self.fns, self._obs_batch(obs), None)
-            .argmax(dim=2)
-            .cpu()
-            .numpy()
+            _mlp_forward(self.q, self.fns, self._obs_batch(obs), None).argmax(dim=2).cpu().numpy()
         )
 
     @torch.no_grad()
@@ -524,9 +527,9 @@ class BatchedDQN(_BatchedEngine):
             actions = actions.long()
             online_in = torch.cat([obs, next_obs], dim=1) if cfg.double else obs
             inputs: list[torch.Tensor] = []
-            q_online = _mlp_forward(self.q.params, self.fns, online_in, inputs)
+            q_online = _mlp_forward(self.q, self.fns, online_in, inputs)
             q_all = q_online[:, :b]
-            q_next_target = _mlp_forward(self.q_target.params, self.fns, next_obs, None)
+            q_next_target = _mlp_forward(self.q_target, self.fns, next_obs, None)
             if cfg.double:
                 best = q_online[:, b:].argmax(dim=2, keepdim=True)
                 q_next = q_next_target.gather(2, best).squeeze(2)
@@ -574,6 +577,10 @@ class BatchedActorCritic(_BatchedEngine):
             type(first.critic.act)
         ]
         self.n_critics = first.critic.n_critics
+        p = self.critic.params  # the first critic of every member: (weight, bias, weight^T)
+        self._q1_layers = [
+            (p[j][:, 0], p[j + 1][:, 0], p[j][:, 0].transpose(1, 2)) for j in range(0, len(p), 2)
+        ]
         self._noise = torch.empty((self.n, b, first.action_dim), device=self.device)
         self._policy_noise = self._const(self.config.target_policy_noise)
         self._two_over_b = self._const(2.0 / b)
@@ -584,11 +591,11 @@ class BatchedActorCritic(_BatchedEngine):
     @torch.no_grad()
     def policy_outputs(self, obs: list[np.ndarray]) -> np.ndarray:
         """mu(s) in [-1, 1] for each member's observations: (N, num_envs, A)."""
-        return self._actor_forward(self.actor.params, self._obs_batch(obs), None).cpu().numpy()
+        return self._actor_forward(self.actor, self._obs_batch(obs), None).cpu().numpy()
 
-    def _actor_forward(self, params, x, inputs: list | None) -> torch.Tensor:
+    def _actor_forward(self, stacked: _Stacked, x, inputs: list | None) -> torch.Tensor:
         """tanh(MLP(x)) for every member, x (N, B, obs_dim); keeps layer inputs if asked."""
-        return torch.tanh(_mlp_forward(params, self.actor_fns, x, inputs))
+        return torch.tanh(_mlp_forward(stacked, self.actor_fns, x, inputs))
 
     # --- the critic over members x critics ------------------------------------------------------
 
@@ -630,20 +637,18 @@ class BatchedActorCritic(_BatchedEngine):
 
     def _q1_action_grad(self, obs, action) -> tuple[torch.Tensor, torch.Tensor]:
         """(Q_1(s, a), d actor_loss / d a) per member: EnsembleCritic.q1_action_grad."""
-        p = self.critic.params
-        fn = self.critic_fn
-        layers = [(p[j][:, 0], p[j + 1][:, 0]) for j in range(0, len(p), 2)]
+        fn, layers = self.critic_fn, self._q1_layers
         x = torch.cat([obs, action], dim=2)
         inputs = []
-        for weight, bias in layers[:-1]:
+        for weight, bias, _ in layers[:-1]:
             inputs.append(x)
             x = _IN_PLACE[fn](torch.baddbmm(bias, x, weight))
         inputs.append(x)
-        weight, bias = layers[-1]
+        weight, bias, _ = layers[-1]
         q1 = torch.baddbmm(bias, x, weight).squeeze(-1)
         grad = self._grad_q1
         for i in range(len(layers) - 1, -1, -1):
-            grad = torch.bmm(grad, layers[i][0].transpose(1, 2))
+            grad = torch.bmm(grad, layers[i][2])
             if i > 0:
                 grad = _activation_backward(grad, inputs[i], fn)
         return q1, grad[:, :, obs.shape[2] :]
@@ -657,7 +662,7 @@ class BatchedActorCritic(_BatchedEngine):
     @torch.no_grad()
     def _td_target(self, rewards, next_obs, terminated) -> torch.Tensor:
         cfg = self.config
-        next_action = self._actor_forward(self.actor_target.params, next_obs, None)
+        next_action = self._actor_forward(self.actor_target, next_obs, None)
         if cfg.target_policy_noise > 0.0:
             b = cfg.batch_size
             for i, m in enumerate(self.members):
@@ -694,7 +699,7 @@ class BatchedActorCritic(_BatchedEngine):
 
     def _update_actor(self, obs: torch.Tensor) -> None:
         actor_inputs: list[torch.Tensor] = []
-        y = self._actor_forward(self.actor.params, obs, actor_inputs)
+        y = self._actor_forward(self.actor, obs, actor_inputs)
         q1, grad_action = self._q1_action_grad(obs, y)
         self._actor_backward(actor_inputs, y, grad_action)
         self.metrics["actor_loss"].add(q1)
