@@ -80,7 +80,7 @@ FILM_SPEED = 0.015  # obstacle speed of the Fig. 4 episode
 
 def runs(quick: bool, seeds: int) -> list[RunSpec]:
     params = {
-        "stage_updates": 20 if quick else 240,  # 48k image steps on 4 envs: 50 stages
+        "stage_updates": 20 if quick else 240,  # 48k image steps on 4 envs: 48 stages
         "eval_episodes": int(os.environ.get("RLCORE_OBSTACLE_EVAL", 10 if quick else 100)),
         "quick": quick,
     }

@@ -55,3 +55,21 @@ def test_tiny_run_writes_the_figures(tmp_path, monkeypatch):
         assert heading in text
     figures = {p.name for p in (tmp_path / "obstacle" / "figures").iterdir()}
     assert {"fig2_critic_loss.png", "fig3_average_q.png", "fig4_ddpg-image.gif"} <= figures
+
+
+@pytest.mark.slow
+def test_ddpg_from_vectors_learns_the_experiments_task():
+    """Bug caught: a reward, event or TASK change that makes the experiment's task
+    unlearnable (the default run's DDPG-from-vectors seeds all reach 100% at this budget;
+    about 40 s on one CPU)."""
+    import torch
+
+    from experiments import common
+    from rlcore.ddpg import DDPG
+
+    env = common.make_env(obstacle.ENV_ID, obstacle.VECTOR, 4)
+    torch.manual_seed(0)
+    agent = DDPG(env, seed=0, **{**obstacle.PAPER_DDPG, "batch_size": 64})
+    agent.learn(60_000)
+    rates = obstacle.evaluate_rates(agent, obstacle.VECTOR, 30, 10_000)
+    assert rates["success_rate"] >= 0.9, rates
