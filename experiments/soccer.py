@@ -68,7 +68,8 @@ PAPER_NET = dict(
     baseline="none",
     normalize_returns=True,
 )
-LARGE_NET = dict(PAPER_NET, hidden=(64, 64), learning_rate=3e-3, baseline="value")
+# Ours: lr 3e-3 without an entropy term collapsed into circling (time-outs) in probes.
+LARGE_NET = dict(PAPER_NET, hidden=(64, 64), learning_rate=1e-3, baseline="value", ent_coef=0.01)
 DDQN = dict(
     double=True,
     hidden=(64, 64),
@@ -84,7 +85,8 @@ CURRICULUM = {"n_obstacles": [1, 2]}
 FINETUNE = {"n_obstacles": [3, 5]}
 
 
-def _variant(label, algorithm, config, env_kwargs, budget, quick, task, num_envs):
+def _variant(label, algorithm, config, env_kwargs, budget, quick, task, num_envs, finetune=0.5):
+    """`finetune`: the share of an obstacle variant's budget spent on 3-5 obstacles."""
     return Variant(
         label,
         algorithm,
@@ -93,7 +95,7 @@ def _variant(label, algorithm, config, env_kwargs, budget, quick, task, num_envs
         budget=budget,
         quick_budget=quick,
         num_envs=num_envs,
-        params={"task": task},
+        params={"task": task, "finetune": finetune},
     )
 
 
@@ -103,14 +105,15 @@ VARIANTS: dict[str, Variant] = {
         "Double DQN, obstacles", "DQN", DDQN, CURRICULUM, 120_000, 30_000, "obstacles", 4
     ),
     "reinforce-large-obstacles": _variant(
-        "REINFORCE 4-64-64-3 + value baseline, obstacles",
+        "REINFORCE 4-64-64-3 + value baseline + entropy (ours), obstacles",
         "REINFORCE",
         LARGE_NET,
         CURRICULUM,
-        300_000,
+        1_500_000,
         60_000,
         "obstacles",
         10,
+        finetune=0.75,
     ),
     "reinforce-obstacles": _variant(
         "REINFORCE 4-7-3 (paper), obstacles",
@@ -405,7 +408,7 @@ def obstacle_scenes(act, n_scenes: int = 2, starts: int = 6, seed: int = 0) -> l
 
 
 def execute(spec: RunSpec, run_dir: Path) -> dict:
-    """Train (obstacle variants: half the budget with 1-2 obstacles, half with 3-5), then
+    """Train (obstacle variants: 1-2 obstacles, then the `finetune` share with 3-5), then
     test on fresh tasks; seed 0 also records the Fig. 4 / Fig. 5 trajectories. The
     reference variant trains nothing (`execute_reference`)."""
     if spec.params["task"] == "reference":
@@ -413,12 +416,13 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
     num_envs = int(spec.params.get("num_envs", 1))
     obstacles = spec.params["task"] == "obstacles"
     config = _config(spec)
+    first = spec.budget - round(spec.budget * spec.params.get("finetune", 0.5))
     train_spec = RunSpec(
         spec.run_id,
         spec.algorithm,
         spec.env_id,
         spec.seed,
-        spec.budget // 2 if obstacles else spec.budget,
+        first if obstacles else spec.budget,
         config=config,
         env_kwargs=spec.env_kwargs,
         params=spec.params,
@@ -427,7 +431,7 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
     agent, _ = common.train_agent(train_spec, None if obstacles else run_dir)
     if obstacles:
         agent.set_env(common.make_env(spec.env_id, FINETUNE, num_envs))
-        agent.learn(spec.budget - spec.budget // 2)
+        agent.learn(spec.budget - first)
         agent.save(run_dir / "agent.pt")
         write_csv(run_dir / "episodes.csv", agent.episodes)
     train_time = time.perf_counter() - start
