@@ -220,7 +220,8 @@ class Population:
             active = [i for i in range(n) if running[i]]
             obs = [members[i].current_obs() for i in active]
             outputs: list[np.ndarray | None] = [None] * len(active)
-            if engine is not None and len(active) == n and engine.batched_acting:
+            acting = any(m.num_timesteps >= m.config.learning_starts for m in members)
+            if engine is not None and len(active) == n and engine.batched_acting and acting:
                 outputs = list(engine.policy_outputs(obs))
             for k, i in enumerate(active):
                 members[i].step_env(*members[i].behaviour_actions(obs[k], outputs[k]))
