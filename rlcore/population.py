@@ -13,10 +13,11 @@ so member i follows the single agent with seed i up to floating-point summation 
 a saved member loads with `rlcore.load`). Its parameters, gradients and replay ring live in
 rows of the population's stacked tensors (`FlatParameters.rehome`, `ReplayBuffer.rehome`).
 
-The batched update covers DDPG/TD3 with hand-written gradients (MLP nets, no batch norm,
-float observations). Other agents (DQN, batch norm, images) train in the same lockstep loop
-with each member's own update: the same results, no speed-up. REINFORCE members train one
-after the other.
+The batched update covers DDPG/TD3 with hand-written gradients and DQN/Double DQN (MLP
+nets, no batch norm, no dueling head, float observations: `BatchedActorCritic`,
+`BatchedDQN`). Other agents (dueling DQN, batch norm, images) train in the same lockstep
+loop with each member's own update: the same results, no speed-up. REINFORCE members train
+one after the other.
 """
 
 from __future__ import annotations
