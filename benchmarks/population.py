@@ -32,6 +32,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import gymnasium as gym
 import torch
 
+from benchmarks.speed import sb3_dqn_settings
 from rlcore import DQN, TD3, Population
 
 torch.set_num_threads(1)
@@ -51,23 +52,7 @@ TD3_SETTINGS = dict(
 )
 # benchmarks.speed's Double DQN CartPole case: SB3 2.x DQN defaults (epsilon over 10% of
 # a 6000-step run).
-DQN_SETTINGS = dict(
-    double=True,
-    learning_rate=1e-4,
-    buffer_size=1_000_000,
-    learning_starts=100,
-    batch_size=32,
-    tau=1.0,
-    gamma=0.99,
-    train_freq=4,
-    gradient_steps=1,
-    target_update_interval=10_000,
-    exploration_schedule=((0, 1.0), (600, 0.05)),
-    max_grad_norm=10.0,
-    hidden=(64, 64),
-    loss="huber",
-    device="cpu",
-)
+DQN_SETTINGS = sb3_dqn_settings(6000)
 
 
 def _timed_rate(learner, first, start: int, steps: int) -> float:

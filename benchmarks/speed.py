@@ -185,30 +185,33 @@ def _ddpg_pair(hidden: int, batch: int, learning_starts: int):
     return ours, sb3
 
 
-def _dqn_pair(double: bool, total: int):
-    """SB3's DQN defaults (2.x), spelled out on our side; SB3 decays epsilon over 10% of
+def sb3_dqn_settings(total: int, double: bool = True) -> dict:
+    """SB3's DQN defaults (2.x) as our keyword arguments; SB3 decays epsilon over 10% of
     the `total` steps of its learn() call, so ours gets the same schedule."""
+    return dict(
+        device="cpu",
+        double=double,
+        learning_rate=1e-4,
+        buffer_size=1_000_000,
+        learning_starts=100,
+        batch_size=32,
+        tau=1.0,
+        gamma=0.99,
+        train_freq=4,
+        gradient_steps=1,
+        target_update_interval=10_000,
+        exploration_schedule=((0, 1.0), (int(0.1 * total), 0.05)),
+        max_grad_norm=10.0,
+        hidden=(64, 64),
+        loss="huber",
+    )
+
+
+def _dqn_pair(double: bool, total: int):
+    """SB3's DQN defaults on both sides (`sb3_dqn_settings`)."""
 
     def ours(seed: int):
-        return DQN(
-            gym.make(CARTPOLE),
-            seed=seed,
-            device="cpu",
-            double=double,
-            learning_rate=1e-4,
-            buffer_size=1_000_000,
-            learning_starts=100,
-            batch_size=32,
-            tau=1.0,
-            gamma=0.99,
-            train_freq=4,
-            gradient_steps=1,
-            target_update_interval=10_000,
-            exploration_schedule=((0, 1.0), (int(0.1 * total), 0.05)),
-            max_grad_norm=10.0,
-            hidden=(64, 64),
-            loss="huber",
-        )
+        return DQN(gym.make(CARTPOLE), seed=seed, **sb3_dqn_settings(total, double))
 
     def sb3(seed: int):
         from stable_baselines3 import DQN as SB3DQN
