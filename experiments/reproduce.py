@@ -1,5 +1,5 @@
 """Command line: `python -m experiments.reproduce PAPER [--quick] [--seeds N] [--workers N]
-[--backend local|ray] [--address ADDR] [--out DIR]`.
+[--backend local|ray] [--address ADDR] [--out DIR] [--no-population]`.
 
 Exit status: 0 when every run and report succeeded, 1 when any failed (the others still
 complete), 2 for a usage error (unknown paper, bad option, Ray missing).
@@ -38,6 +38,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="Ray cluster address (default: start local)")
     p.add_argument("--out", default="results", help="output folder (default: results/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--no-population",
+        action="store_true",
+        help="train every run alone, not a variant's seeds as one population "
+        "(also RLCORE_POPULATION=0)",
+    )
     return p
 
 
@@ -72,6 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 address=args.address,
                 command=default_command(argv),
                 progress=not args.no_progress,
+                population=False if args.no_population else None,
             )
         except RunnerError as exc:
             print(f"error: {exc}", file=sys.stderr)

@@ -12,6 +12,7 @@ import json
 import multiprocessing as mp
 import os
 import platform
+import queue
 import re
 import shlex
 import subprocess
@@ -20,7 +21,7 @@ import tempfile
 import threading
 import time
 import traceback
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
@@ -40,6 +41,9 @@ __all__ = [
     "RunSummary",
     "RunnerError",
     "atomic_write_text",
+    "plan_tasks",
+    "population_enabled",
+    "rendezvous",
     "run_paper",
 ]
 
@@ -339,57 +343,106 @@ def _start_pool_worker(driver_pid: int) -> None:
     threading.Thread(target=watch, name="rlcore-driver-watch", daemon=True).start()
 
 
-def _run_one(paper: str, spec_data: dict[str, Any], run_dir: str, pack_files: bool) -> dict:
-    """Execute one run in this process; never raises for a failure inside the run.
+def _run_task(
+    paper: str, specs_data: Sequence[dict[str, Any]], run_dirs: Sequence[str], pack_files: bool
+) -> list[dict]:
+    """Execute one task in this process: one run, or the runs of a population task (one
+    variant, several seeds; see `_Task`). Never raises for a failure inside a run: each run
+    gives one outcome dict.
 
-    With pack_files (Ray: the worker may be on another machine) the run works in a temp
+    With pack_files (Ray: the worker may be on another machine) a run works in a temp
     directory and returns its files' bytes for the driver to write; otherwise it writes
-    into run_dir, result.json last.
+    into its run_dir, result.json last.
     """
     _limit_threads()
-    run_id = spec_data.get("run_id", "?")
     with contextlib.ExitStack() as stack:
-        if pack_files:
-            work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rlcore-run-")))
+        works = []
+        for run_dir in run_dirs:
+            if pack_files:
+                tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="rlcore-run-"))
+                works.append(Path(tmp))
+            else:
+                works.append(Path(run_dir))
+            works[-1].mkdir(parents=True, exist_ok=True)
+        calls = [
+            _member_call(paper, data, work) for data, work in zip(specs_data, works, strict=True)
+        ]
+        if len(calls) == 1:
+            start = time.perf_counter()
+            try:
+                done = [(calls[0](), None, time.perf_counter() - start)]
+            except Exception as exc:
+                done = [(None, exc, time.perf_counter() - start)]
         else:
-            work = Path(run_dir)
-        work.mkdir(parents=True, exist_ok=True)
-        start = time.perf_counter()
-        try:
-            module = load_paper(paper)
-            # A paper module imports torch (via rlcore) at load; limit it before any work.
-            _limit_threads()
-            spec = RunSpec.from_dict(spec_data)
-            config = {"paper": paper, "spec": spec.to_dict(), "versions": versions()}
-            atomic_write_text(work / "config.json", to_json(config))
-            metrics = module.execute(spec, work)
-            if not isinstance(metrics, Mapping):
-                raise TypeError(f"execute() must return a dict, got {type(metrics).__name__}")
-            record = {
-                "run_id": run_id,
-                "paper": paper,
-                "wall_time_s": time.perf_counter() - start,
-                "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                "host": platform.node(),
-                "metrics": dict(metrics),
-            }
-            result_text = to_json(record)
-        except Exception:
-            error = traceback.format_exc()
-            with contextlib.suppress(OSError):
-                atomic_write_text(work / "error.txt", error)
-            return {"run_id": run_id, "ok": False, "error": error}
-        with contextlib.suppress(FileNotFoundError):
-            (work / "error.txt").unlink()
-        if not pack_files:
-            atomic_write_text(work / "result.json", result_text)
-            return {"run_id": run_id, "ok": True}
-        files = {
-            str(p.relative_to(work)): p.read_bytes()
-            for p in sorted(work.rglob("*"))
-            if p.is_file() and not p.name.startswith(".")
-        }
-        return {"run_id": run_id, "ok": True, "files": files, "result": result_text}
+            done = _Task(calls).run()
+        task = [d.get("run_id", "?") for d in specs_data] if len(specs_data) > 1 else None
+        return [
+            _outcome(paper, data, work, *result, pack_files, task)
+            for data, work, result in zip(specs_data, works, done, strict=True)
+        ]
+
+
+def _member_call(paper: str, spec_data: dict[str, Any], work: Path) -> Callable[[], dict]:
+    """The work of one run: its config.json, then the paper's execute(); returns its dict."""
+
+    def call() -> dict:
+        module = load_paper(paper)
+        # A paper module imports torch (via rlcore) at load; limit it before any work.
+        _limit_threads()
+        spec = RunSpec.from_dict(spec_data)
+        config = {"paper": paper, "spec": spec.to_dict(), "versions": versions()}
+        atomic_write_text(work / "config.json", to_json(config))
+        metrics = module.execute(spec, work)
+        if not isinstance(metrics, Mapping):
+            raise TypeError(f"execute() must return a dict, got {type(metrics).__name__}")
+        return dict(metrics)
+
+    return call
+
+
+def _outcome(
+    paper: str,
+    spec_data: dict[str, Any],
+    work: Path,
+    metrics: dict | None,
+    error: BaseException | None,
+    wall_time_s: float,
+    pack_files: bool,
+    task: list[str] | None = None,
+) -> dict:
+    """A finished run's outcome dict (and its result.json or error.txt); `task`: the run
+    ids of its population task, recorded in result.json (wall_time_s is then this run's
+    share of the task's time)."""
+    run_id = spec_data.get("run_id", "?")
+    if error is not None:
+        text = "".join(traceback.format_exception(type(error), error, error.__traceback__))
+        with contextlib.suppress(OSError):
+            atomic_write_text(work / "error.txt", text)
+        return {"run_id": run_id, "ok": False, "error": text}
+    record = {
+        "run_id": run_id,
+        "paper": paper,
+        "wall_time_s": wall_time_s,
+        "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "host": platform.node(),
+        **({"task": task} if task else {}),
+        "metrics": metrics,
+    }
+    try:
+        result_text = to_json(record)
+    except Exception as exc:  # execute() returned something JSON cannot hold
+        return _outcome(paper, spec_data, work, None, exc, wall_time_s, pack_files, task)
+    with contextlib.suppress(FileNotFoundError):
+        (work / "error.txt").unlink()
+    if not pack_files:
+        atomic_write_text(work / "result.json", result_text)
+        return {"run_id": run_id, "ok": True}
+    files = {
+        str(p.relative_to(work)): p.read_bytes()
+        for p in sorted(work.rglob("*"))
+        if p.is_file() and not p.name.startswith(".")
+    }
+    return {"run_id": run_id, "ok": True, "files": files, "result": result_text}
 
 
 def _unpack(outcome: dict, run_dir: Path) -> None:
@@ -397,6 +450,166 @@ def _unpack(outcome: dict, run_dir: Path) -> None:
     for rel, data in outcome.pop("files").items():
         atomic_write_bytes(run_dir / rel, data)
     atomic_write_text(run_dir / "result.json", outcome.pop("result"))
+
+
+# --------------------------------------------------------------------------- population tasks
+
+POPULATION_VAR = "RLCORE_POPULATION"  # "0": every run is its own task (no grouping)
+POPULATION_ALGORITHMS = ("TD3", "DDPG", "DQN")  # what rlcore.Population batches
+_member = threading.local()  # in a population task's threads: .task and .state
+
+
+def population_enabled() -> bool:
+    """Whether runs that differ only in seed are grouped (`RLCORE_POPULATION`, default on)."""
+    return os.environ.get(POPULATION_VAR, "1").strip().lower() not in ("0", "false", "off", "no")
+
+
+def _seedless_key(spec: RunSpec) -> str | None:
+    """What a run's seed-mates share (the spec without id and seed), or None when it trains
+    nothing rlcore.Population batches."""
+    if spec.algorithm not in POPULATION_ALGORITHMS or spec.budget <= 0:
+        return None
+    data = spec.to_dict()
+    del data["run_id"], data["seed"]
+    return json.dumps(data, sort_keys=True, default=str)
+
+
+def plan_tasks(todo: Sequence[RunSpec], workers: int, population: bool) -> list[list[RunSpec]]:
+    """The tasks the backends execute, in `todo`'s order: with `population`, the runs of
+    one variant that differ only in seed form one task (at its first run's place), split in
+    halves while there are fewer tasks than workers (two populations of 4 on two cores beat
+    one of 8); every other run, and every run without `population`, is a task of its own."""
+    tasks: list[list[RunSpec]] = []
+    by_key: dict[str, list[RunSpec]] = {}
+    for spec in todo:
+        key = _seedless_key(spec) if population else None
+        if key is None:
+            tasks.append([spec])
+        elif key in by_key:
+            by_key[key].append(spec)
+        else:
+            by_key[key] = [spec]
+            tasks.append(by_key[key])
+    while 0 < len(tasks) < workers:
+        big = max(range(len(tasks)), key=lambda i: len(tasks[i]))
+        if len(tasks[big]) < 2:
+            break
+        half = (len(tasks[big]) + 1) // 2
+        tasks[big : big + 1] = [tasks[big][:half], tasks[big][half:]]
+    return tasks
+
+
+@dataclass
+class _MemberState:
+    """One run of a population task: its thread's turn, and what it waits to have trained."""
+
+    index: int
+    turn: threading.Semaphore = field(default_factory=lambda: threading.Semaphore(0))
+    request: Any = None
+    trainer: Callable[[list], Iterator] | None = None
+    reply: tuple[Any, BaseException | None] | None = None
+    clock: float = 0.0  # seconds this run used: its own turns plus its share of training
+    done: bool = False
+
+
+class _Task:
+    """The runs of one population task, each its own execute() in its own thread, holding
+    a baton: exactly one thread runs at a time, in a fixed order, so the task is as
+    deterministic as running them one after the other (and nothing contends for the GIL).
+
+    `rendezvous` (called by `common.train_agent` inside execute()) parks a thread with its
+    request; when every run has parked or finished, the requests go to their trainer
+    together (which trains the compatible ones as one rlcore.Population), and each thread
+    resumes, in order, with its own result. An error in one run is that run's outcome only:
+    it finishes (counts as arrived) and the others go on; an error in the training of a
+    group reaches each of its runs.
+    """
+
+    def __init__(self, calls: Sequence[Callable[[], Any]]) -> None:
+        self.calls = list(calls)
+        self.states = [_MemberState(i) for i in range(len(self.calls))]
+        self.results: list[Any] = [None] * len(self.calls)
+        self.errors: list[BaseException | None] = [None] * len(self.calls)
+        self._yielded: queue.SimpleQueue[int] = queue.SimpleQueue()
+
+    def run(self) -> list[tuple[Any, BaseException | None, float]]:
+        """(result, error, seconds) of each call, in order."""
+        for state in self.states:
+            threading.Thread(
+                target=self._body, args=(state,), name=f"rlcore-run-{state.index}", daemon=True
+            ).start()
+            self._turn(state)
+        while parked := [s for s in self.states if s.request is not None]:
+            for trainer in dict.fromkeys(s.trainer for s in parked):
+                group = [s for s in parked if s.trainer is trainer]
+                requests = [s.request for s in group]
+                for s in group:
+                    s.request = None
+                waiting = set(range(len(group)))
+                try:
+                    for k, value, error, seconds in trainer(requests):
+                        waiting.discard(k)
+                        group[k].clock += seconds
+                        self._resume(group[k], value, error)
+                except Exception as exc:  # the trainer itself failed: every run still waiting
+                    for k in sorted(waiting):
+                        self._resume(group[k], None, exc)
+                else:
+                    for k in sorted(waiting):
+                        self._resume(
+                            group[k], None, RuntimeError("population trainer gave no result")
+                        )
+        return [(self.results[i], self.errors[i], s.clock) for i, s in enumerate(self.states)]
+
+    def _resume(self, state: _MemberState, value: Any, error: BaseException | None) -> None:
+        state.reply = (value, error)
+        self._turn(state)
+
+    def _turn(self, state: _MemberState) -> None:
+        """Hand the baton to this run's thread; take it back when it parks or finishes."""
+        start = time.perf_counter()
+        state.turn.release()
+        index = self._yielded.get()
+        if index != state.index:
+            raise RuntimeError(f"population task: run {index} moved out of turn")
+        state.clock += time.perf_counter() - start
+
+    def _body(self, state: _MemberState) -> None:
+        _member.task, _member.state = self, state
+        state.turn.acquire()
+        try:
+            self.results[state.index] = self.calls[state.index]()
+        except BaseException as exc:
+            self.errors[state.index] = exc
+        finally:
+            state.done = True
+            self._yielded.put(state.index)
+
+    def park(self, state: _MemberState, request: Any, trainer: Callable) -> Any:
+        state.request, state.trainer = request, trainer
+        self._yielded.put(state.index)
+        state.turn.acquire()
+        value, error = state.reply
+        state.reply = None
+        if error is not None:
+            raise error
+        return value
+
+
+def rendezvous(request: Any, trainer: Callable[[list], Iterator]) -> Any:
+    """Train `request` with `trainer`, together with the other runs of this population task.
+
+    `trainer(requests)` yields (index, value, error, seconds) once per request, in any
+    order; this returns that request's value (or raises its error). Outside a population
+    task the request is trained alone, at once."""
+    task = getattr(_member, "task", None)
+    if task is None:
+        for _, value, error, _ in trainer([request]):
+            if error is not None:
+                raise error
+            return value
+        raise RuntimeError("population trainer gave no result")
+    return task.park(_member.state, request, trainer)
 
 
 # --------------------------------------------------------------------------- backends
@@ -417,12 +630,16 @@ def _thread_env() -> Iterator[None]:
                 os.environ[var] = value
 
 
-def _serial(paper: str, todo: list[RunSpec], runs_dir: Path) -> Iterator[dict]:
-    for spec in todo:
-        yield _run_one(paper, spec.to_dict(), str(runs_dir / spec.run_id), False)
+def _task_args(task: list[RunSpec], runs_dir: Path) -> tuple[list[dict], list[str]]:
+    return [s.to_dict() for s in task], [str(runs_dir / s.run_id) for s in task]
 
 
-def _pool(paper: str, todo: list[RunSpec], runs_dir: Path, workers: int) -> Iterator[dict]:
+def _serial(paper: str, tasks: list[list[RunSpec]], runs_dir: Path) -> Iterator[dict]:
+    for task in tasks:
+        yield from _run_task(paper, *_task_args(task, runs_dir), False)
+
+
+def _pool(paper: str, tasks: list[list[RunSpec]], runs_dir: Path, workers: int) -> Iterator[dict]:
     # spawn, not fork: forking a process that holds torch/OpenMP thread pools can deadlock.
     ctx = mp.get_context("spawn")
     with _thread_env():
@@ -434,19 +651,17 @@ def _pool(paper: str, todo: list[RunSpec], runs_dir: Path, workers: int) -> Iter
         )
         try:
             futures = {
-                ex.submit(_run_one, paper, s.to_dict(), str(runs_dir / s.run_id), False): s
-                for s in todo
+                ex.submit(_run_task, paper, *_task_args(t, runs_dir), False): t for t in tasks
             }
             for fut in as_completed(futures):
                 try:
-                    outcome = fut.result()
+                    outcomes = fut.result()
                 except Exception as exc:  # the worker process itself died (OOM, segfault)
-                    outcome = {
-                        "run_id": futures[fut].run_id,
-                        "ok": False,
-                        "error": f"worker process died: {exc!r}",
-                    }
-                yield outcome
+                    outcomes = [
+                        {"run_id": s.run_id, "ok": False, "error": f"worker process died: {exc!r}"}
+                        for s in futures[fut]
+                    ]
+                yield from outcomes
         finally:
             # On Ctrl-C, drop the queued runs instead of waiting for all of them.
             ex.shutdown(wait=True, cancel_futures=True)
@@ -463,7 +678,9 @@ def _import_ray() -> Any:
     return ray
 
 
-def _ray(paper: str, todo: list[RunSpec], runs_dir: Path, address: str | None) -> Iterator[dict]:
+def _ray(
+    paper: str, tasks: list[list[RunSpec]], runs_dir: Path, address: str | None
+) -> Iterator[dict]:
     ray = _import_ray()
     started_here = not ray.is_initialized()
     if started_here:
@@ -485,19 +702,23 @@ def _ray(paper: str, todo: list[RunSpec], runs_dir: Path, address: str | None) -
                 runtime_env={"env_vars": env_vars, "py_modules": [rlcore, envs, experiments]},
             )
     try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(_run_one)
-        refs = {remote.remote(paper, s.to_dict(), str(runs_dir / s.run_id), True): s for s in todo}
+        remote = ray.remote(num_cpus=1, max_retries=0)(_run_task)
+        refs = {remote.remote(paper, *_task_args(t, runs_dir), True): t for t in tasks}
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
-            spec = refs[done[0]]
+            task = refs[done[0]]
             try:
-                outcome = ray.get(done[0])
+                outcomes = ray.get(done[0])
             except Exception as exc:  # the task's worker died or could not start
-                outcome = {"run_id": spec.run_id, "ok": False, "error": f"ray task failed: {exc}"}
-            if outcome["ok"]:
-                _unpack(outcome, runs_dir / spec.run_id)
-            yield outcome
+                outcomes = [
+                    {"run_id": s.run_id, "ok": False, "error": f"ray task failed: {exc}"}
+                    for s in task
+                ]
+            for outcome in outcomes:
+                if outcome["ok"]:
+                    _unpack(outcome, runs_dir / outcome["run_id"])
+                yield outcome
     finally:
         if started_here:
             ray.shutdown()
@@ -523,6 +744,7 @@ def run_paper(
     address: str | None = None,
     command: str | None = None,
     progress: bool = True,
+    population: bool | None = None,
 ) -> RunSummary:
     """Run every not-yet-finished run of `paper`, then write its report into out_dir/paper/.
 
@@ -530,6 +752,9 @@ def run_paper(
     workers=1 runs serially in this process (which then also keeps one torch/OpenMP thread,
     so results do not depend on the worker count). Quick runs go to runs-quick/, full ones
     to runs/. A failed run is reported and the rest go on; see RunSummary.failed.
+    population (None: `RLCORE_POPULATION`, default on) trains the runs of a variant that
+    differ only in seed as one rlcore.Population where the algorithm batches (`plan_tasks`);
+    each run still gets its own folder and results, as if trained alone.
     """
     t0 = time.perf_counter()
     started_at = datetime.now(timezone.utc).isoformat(timespec="seconds")
@@ -557,15 +782,17 @@ def run_paper(
     runs_dir = paper_dir / ("runs-quick" if quick else "runs")
     todo = [s for s in specs if not _is_done(s, runs_dir / s.run_id)]
     n_resumed = len(specs) - len(todo)
+    population = population_enabled() if population is None else population
+    tasks = plan_tasks(todo, workers, population)
 
-    if not todo:
+    if not tasks:
         outcomes: Iterator[dict] = iter(())
     elif backend == "ray":
-        outcomes = _ray(paper, todo, runs_dir, address)
-    elif workers == 1 or len(todo) == 1:
-        outcomes = _serial(paper, todo, runs_dir)
+        outcomes = _ray(paper, tasks, runs_dir, address)
+    elif workers == 1 or len(tasks) == 1:
+        outcomes = _serial(paper, tasks, runs_dir)
     else:
-        outcomes = _pool(paper, todo, runs_dir, min(workers, len(todo)))
+        outcomes = _pool(paper, tasks, runs_dir, min(workers, len(tasks)))
 
     failed: dict[str, str] = {}
     bar = tqdm(
@@ -604,7 +831,12 @@ def run_paper(
         wall_time_s=time.perf_counter() - t0,
         paper_budget=getattr(module, "PAPER_BUDGET", "not stated"),
         versions=versions(),
-        machine={**machine(), "backend": backend, "workers": str(workers)},
+        machine={
+            **machine(),
+            "backend": backend,
+            "workers": str(workers),
+            "seed populations": "on" if population else "off",
+        },
         started_at=started_at,
     )
     report_path = _report(module, results, paper_dir, context, failed)

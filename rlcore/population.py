@@ -157,7 +157,7 @@ class Population:
         self,
         total_timesteps: int,
         *,
-        callback: Callback | None = None,
+        callback: Callback | Sequence[Callback | None] | None = None,
         progress_bar: bool = False,
         log_dir: str | os.PathLike | None = None,
         checkpoint_every: int | None = None,
@@ -165,14 +165,23 @@ class Population:
         """Train every member for `total_timesteps` more steps of its own env.
 
         `log_dir`: each member logs into `log_dir/seed_<seed>`; `callback(agent)` is called
-        for each member after each of its steps (False stops that member).
+        for each member after each of its steps (False stops that member); a list gives
+        each member its own callback (None: none).
         """
         members = self.members
+        if callback is None or callable(callback):
+            callbacks = [callback] * len(members)
+        else:
+            callbacks = list(callback)
+            if len(callbacks) != len(members):
+                raise ValueError(
+                    f"Population.learn: {len(callbacks)} callbacks for {len(members)} members"
+                )
         if not isinstance(members[0], OffPolicyAgent):
-            for m in members:  # on-policy: no replay to batch; one after the other
+            for m, cb in zip(members, callbacks, strict=True):  # on-policy: one after the other
                 m.learn(
                     total_timesteps,
-                    callback=callback,
+                    callback=cb,
                     progress_bar=progress_bar,
                     log_dir=None if log_dir is None else Path(log_dir) / f"seed_{m.seed}",
                     checkpoint_every=checkpoint_every,
@@ -181,11 +190,11 @@ class Population:
         sessions = [
             m.begin_learn(
                 total_timesteps,
-                callback=callback,
+                callback=cb,
                 log_dir=None if log_dir is None else Path(log_dir) / f"seed_{m.seed}",
                 checkpoint_every=checkpoint_every,
             )
-            for m in members
+            for m, cb in zip(members, callbacks, strict=True)
         ]
         progress = Progress(
             int(total_timesteps),
@@ -371,23 +380,28 @@ class _StackedMetrics:
         return values
 
 
-def build_engine(members: list[Agent]):
-    """The batched engine for these members, or None when they need their own updates."""
+def batchable(agent: Agent) -> bool:
+    """Whether a population of agents like this one gets a batched engine (a speed-up):
+    DDPG/TD3 and DQN with hand-written gradients, float observations, no batch norm."""
     from rlcore.ddpg import DDPG
     from rlcore.dqn import DQN
 
-    first = members[0]
-    if not all(getattr(m, "manual_backward", False) for m in members):
+    if not getattr(agent, "manual_backward", False):
+        return False
+    if not getattr(getattr(agent, "buffer", None), "packed", False):
+        return False
+    if isinstance(agent, DDPG):
+        return not agent._image_obs and not agent.config.batch_norm
+    return isinstance(agent, DQN)
+
+
+def build_engine(members: list[Agent]):
+    """The batched engine for these members, or None when they need their own updates."""
+    from rlcore.ddpg import DDPG
+
+    if not all(batchable(m) for m in members) or len({m.device for m in members}) != 1:
         return None
-    if not getattr(getattr(first, "buffer", None), "packed", False):
-        return None
-    if len({m.device for m in members}) != 1:
-        return None
-    if isinstance(first, DDPG) and not first._image_obs and not first.config.batch_norm:
-        return BatchedActorCritic(members)
-    if isinstance(first, DQN):
-        return BatchedDQN(members)
-    return None
+    return BatchedActorCritic(members) if isinstance(members[0], DDPG) else BatchedDQN(members)
 
 
 def _mlp_forward(stacked: _Stacked, fns, x: torch.Tensor, inputs: list | None) -> torch.Tensor:
