@@ -41,19 +41,36 @@ PAPER_DDPG = {  # Lillicrap et al. 2016's pixel settings, as PAPERS.md suggests
     "log_interval": 400,
 }
 TD3_CHANGES = {"n_critics": 2, "policy_delay": 2, "target_policy_noise": 0.2}
+# From images the actor's tanh saturates at a = (1, 1) within a few hundred updates with the
+# paper's settings (pre-tanh 9-10 on every held-out state, 2 of 3 DDPG seeds and 3 of 3 TD3
+# seeds at commit 80e5bdc); a small penalty on the pre-tanh output keeps it learnable
+# (docs/obstacle.md, "The image remedy"). Vectors do not need it and train without.
+IMAGE_REMEDY = {"pre_tanh_penalty": 1e-3}
 # The task as trained here (docs/obstacle.md, "Learnability"): the wall holds the robot
 # with a penalty per step instead of ending the episode, and the goal disk spans the
 # passage's end; with the env's strict defaults no probe ever found a success.
 TASK = {"wall_mode": "slide", "goal_tolerance": 0.11}
 IMAGE, VECTOR = {"obs_type": "image", **TASK}, {"obs_type": "vector", **TASK}
-IMAGE_STEPS, VECTOR_STEPS = 48_000, 60_000  # per seed; the default fits 60 min on 2 CPUs
+IMAGE_STEPS, VECTOR_STEPS = 64_000, 60_000  # per seed; the default fits 60 min on 2 CPUs
 QUICK = {"learning_starts": 200, "log_interval": 100}
 VARIANTS = {
     "ddpg-image": Variant(
-        "DDPG, images (the paper)", "DDPG", PAPER_DDPG, IMAGE, IMAGE_STEPS, 1_200, num_envs=4
+        "DDPG, images (the paper + pre-tanh penalty)",
+        "DDPG",
+        {**PAPER_DDPG, **IMAGE_REMEDY},
+        IMAGE,
+        IMAGE_STEPS,
+        1_200,
+        num_envs=4,
     ),
     "td3-image": Variant(
-        "TD3, images", "TD3", {**PAPER_DDPG, **TD3_CHANGES}, IMAGE, IMAGE_STEPS, 1_200, num_envs=4
+        "TD3, images (+ pre-tanh penalty)",
+        "TD3",
+        {**PAPER_DDPG, **TD3_CHANGES, **IMAGE_REMEDY},
+        IMAGE,
+        IMAGE_STEPS,
+        1_200,
+        num_envs=4,
     ),
     "ddpg-vector": Variant(
         "DDPG, vectors",
@@ -80,7 +97,7 @@ FILM_SPEED = 0.015  # obstacle speed of the Fig. 4 episode
 
 def runs(quick: bool, seeds: int) -> list[RunSpec]:
     params = {
-        "stage_updates": 20 if quick else 240,  # 48k image steps on 4 envs: 48 stages
+        "stage_updates": 20 if quick else 240,  # 64k image steps on 4 envs: 65 stages
         "eval_episodes": int(os.environ.get("RLCORE_OBSTACLE_EVAL", 10 if quick else 100)),
         "quick": quick,
     }
@@ -107,21 +124,37 @@ def held_out_states(env_kwargs: dict, n: int = HELD_OUT, seed: int = 12_345) -> 
     return np.stack(out)
 
 
+def pre_tanh_abs(agent, states: np.ndarray) -> np.ndarray | None:
+    """|u| on `states`, u the actor's output before its tanh (|u| > 3: tanh saturated, slope
+    < 0.01; docs/obstacle.md); None for an agent whose actor has no `pre_tanh`."""
+    actor = getattr(agent, "actor", None)
+    if not hasattr(actor, "pre_tanh"):
+        return None
+    import torch
+
+    with torch.no_grad():
+        return actor.pre_tanh(agent.obs_to_tensor(states)).abs().cpu().numpy()
+
+
 class StageProbe:
     """learn() callback: at every `stage_updates` updates, the mean Q(s, mu(s)) over the
-    held-out states (Fig. 3 of the paper)."""
+    held-out states (Fig. 3 of the paper) and the median |pre-tanh| of the actor there."""
 
     def __init__(self, states: np.ndarray, stage_updates: int) -> None:
         self.states, self.stage_updates = states, int(stage_updates)
         self.next = self.stage_updates
         self.stages: list[int] = []
         self.q: list[float] = []
+        self.pre_tanh: list[float] = []
 
     def __call__(self, agent) -> None:
         while agent.num_updates >= self.next:
             q = agent.q_values(self.states, agent.act(self.states, deterministic=True))
             self.stages.append(self.next // self.stage_updates)
             self.q.append(float(np.mean(q)))
+            u = pre_tanh_abs(agent, self.states)
+            if u is not None:
+                self.pre_tanh.append(float(np.median(u)))
             self.next += self.stage_updates
 
 
@@ -186,11 +219,18 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
     probe = StageProbe(held_out_states(spec.env_kwargs), spec.params["stage_updates"])
     agent, metrics = common.train_agent(spec, run_dir, callback=probe)
     history = [row for row in agent.history if "critic_loss" in row]
+    u = pre_tanh_abs(agent, probe.states)
+    success = [float(e.get("is_success", 0.0)) for e in agent.episodes] or [float("nan")]
     metrics.update(
         loss_updates=[int(r["updates"]) for r in history],
         critic_loss=[float(r["critic_loss"]) for r in history],
         stages=probe.stages,
         stage_q=probe.q,
+        stage_pre_tanh=probe.pre_tanh,
+        pre_tanh_median=float(np.median(u)),
+        saturated_share=float(np.mean(u > 3.0)),
+        train_success=float(np.mean(success)),
+        train_success_last_quarter=float(np.mean(success[3 * len(success) // 4 :])),
         updates=int(agent.num_updates),
         ms_per_update_incl_env=1e3 * metrics["train_time_s"] / max(agent.num_updates, 1),
         **evaluate_rates(
@@ -235,6 +275,15 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
             ),
             "Fig. 3: average Q per stage",
         )
+    us = {label[k]: [r.metrics.get("stage_pre_tanh", []) for r in rs] for k, rs in groups.items()}
+    us = {k: v for k, v in us.items() if all(v)}
+    if us:
+        doc.figure(
+            plot_curves(
+                figures / "pre_tanh.png", us, xlabel="stage", ylabel="median |pre-tanh| (held-out)"
+            ),
+            "The actor's median |output before its tanh| per stage (> 3: saturated)",
+        )
     doc.section(
         "Fig. 4: the robot passing the obstacle",
         f"Greedy policy, seed 0, obstacle speed {FILM_SPEED} per step.",
@@ -259,7 +308,7 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
     )
     rows = []
     for k, rs in groups.items():
-        for q in ("success_rate", "collision_rate", "wall_rate", "timeout_rate"):
+        for q in ("success_rate", "collision_rate", "wall_rate", "timeout_rate", "pre_tanh_median"):
             rows.append(
                 Comparison(
                     f"{label[k]}: {q}",
@@ -268,7 +317,12 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
                     note="target >= 0.9" if q == "success_rate" else "",
                 )
             )
-    doc.comparison("rates", rows, "per seed")
+    doc.comparison(
+        "rates",
+        rows,
+        "per seed; pre_tanh_median: median |actor output before its tanh| over "
+        f"the {HELD_OUT} held-out states (> 3: saturated)",
+    )
     doc.section("Budgets and update time")
     ms = {
         VARIANTS[k].label: np.mean([r.metrics["ms_per_update_incl_env"] for r in rs])

@@ -279,6 +279,16 @@ class ActorCriticConfig(OffPolicyConfig):
     critic_action_layer: int = 0
     """Hidden layer of the critic whose input the action joins: 0 = the input layer, with
     the state; 1 = the second hidden layer (Lillicrap et al. 2016)."""
+    shared_encoder: bool = False
+    """Image observations only: the actor uses the critic's (first) conv encoder, its
+    features detached, so only the critic's TD loss trains the encoder (SAC-AE, DrQ); the
+    target actor uses the target critic's encoder."""
+    pre_tanh_penalty: float = 0.0
+    """Adds pre_tanh_penalty * mean(u^2) to the actor loss, u the actor's output before its
+    tanh, to keep the tanh out of saturation (0: off; > 0 trains the actor with autograd)."""
+    image_shift: int = 0
+    """Image observations only: every sampled s and s' is shifted by up to this many pixels
+    (padded, randomly cropped back; DrQ's augmentation, 4 for 84 x 84); 0: off."""
 
     def validate(self) -> None:
         super().validate()
@@ -302,6 +312,9 @@ class ActorCriticConfig(OffPolicyConfig):
         if self.final_layer_init is not None:
             check_range(self, "final_layer_init", 0.0, None, low_open=True)
         check_range(self, "critic_action_layer", 0, len(self.critic_hidden) - 1, integer=True)
+        check_choice(self, "shared_encoder", (True, False))
+        check_range(self, "pre_tanh_penalty", 0.0, None)
+        check_range(self, "image_shift", 0, None, integer=True)
 
 
 @dataclass(frozen=True)

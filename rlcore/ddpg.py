@@ -36,6 +36,19 @@ def actor_loss(q1: torch.Tensor) -> torch.Tensor:
     return -q1.mean()
 
 
+def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
+    """DrQ's augmentation (Kostrikov et al. 2021) of a uint8 batch (B, C, H, W): each stack
+    padded by `pad` pixels (edge pixels repeated) and cropped back to H x W at its own
+    random offset in [0, 2 pad]^2, all its frames alike."""
+    b, _, h, w = images.shape
+    dev = images.device
+    shift = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator, device=dev) - pad
+    rows = (torch.arange(h, device=dev) + shift[:, :1]).clamp_(0, h - 1)  # (B, H)
+    cols = (torch.arange(w, device=dev) + shift[:, 1:]).clamp_(0, w - 1)  # (B, W)
+    picked = images[torch.arange(b, device=dev)[:, None, None], :, rows[:, :, None], cols[:, None]]
+    return picked.permute(0, 3, 1, 2).contiguous()  # (B, H, W, C) -> (B, C, H, W)
+
+
 # --- the one seam: where the update's gradients come from ------------------------------------
 # Both classes write d loss / d parameters into the networks' .grad (the flat gradient of
 # rlcore.optim) and return what the update logs; DDPG._build picks one (`manual_backward`).
@@ -46,9 +59,17 @@ class AutogradGradients:
 
     hand_written = False
 
-    def __init__(self, actor: Actor, critic: EnsembleCritic, actor_opt: Adam, critic_opt: Adam):
+    def __init__(
+        self,
+        actor: Actor,
+        critic: EnsembleCritic,
+        actor_opt: Adam,
+        critic_opt: Adam,
+        pre_tanh_penalty: float = 0.0,
+    ):
         self.actor, self.critic = actor, critic
         self.actor_optimizer, self.critic_optimizer = actor_opt, critic_opt
+        self.pre_tanh_penalty = float(pre_tanh_penalty)
 
     def critic_grads(self, obs, actions, target) -> tuple[torch.Tensor, torch.Tensor]:
         """Gradient of critic_loss(Q(s, a) - y); returns (Q(s, a), Q(s, a) - y)."""
@@ -59,11 +80,18 @@ class AutogradGradients:
         return q, error
 
     def actor_grads(self, obs: torch.Tensor) -> torch.Tensor:
-        """Gradient of actor_loss for the actor only; returns Q_1(s, mu(s))."""
-        q1 = self.critic.q1(obs, self.actor.forward_normalized(obs))
+        """Gradient of actor_loss (+ pre_tanh_penalty * mean(u^2), u = mu(s) before its
+        tanh) for the actor only; returns Q_1(s, mu(s))."""
+        if self.pre_tanh_penalty > 0.0:
+            u = self.actor.pre_tanh(obs)
+            q1 = self.critic.q1(obs, torch.tanh(u))
+            loss = actor_loss(q1) + self.pre_tanh_penalty * u.pow(2).mean()
+        else:
+            q1 = self.critic.q1(obs, self.actor.forward_normalized(obs))
+            loss = actor_loss(q1)
         self.actor_optimizer.zero_grad()
         # inputs=: the critic's weight gradients are never needed here.
-        actor_loss(q1).backward(inputs=self.actor_optimizer.flat.params)
+        loss.backward(inputs=self.actor_optimizer.flat.params)
         return q1
 
 
@@ -141,8 +169,18 @@ class DDPG(OffPolicyAgent):
             final_layer_init=cfg.final_layer_init,
             action_layer=cfg.critic_action_layer,
         ).to(self.device)
+        for name in ("shared_encoder", "image_shift"):
+            if getattr(cfg, name) and not self._image_obs:
+                raise ValueError(
+                    f"{self.algorithm}: {name}={getattr(cfg, name)!r} needs image "
+                    f"observations, got {space_text(self.observation_space)}"
+                )
+        if cfg.shared_encoder:  # the actor drops its own encoder for the critic's
+            self.actor.share_encoder(self.critic.encoders[0])
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        if cfg.shared_encoder:
+            self.actor_target.share_encoder(self.critic_target.encoders[0])
         self.actor_target.eval()
         self.critic_target.eval()
         # Each network's parameters live in one flat tensor (rlcore.optim): Adam, clipping
@@ -183,7 +221,11 @@ class DDPG(OffPolicyAgent):
         return super().preprocess(obs)
 
     def _has_manual_backward(self) -> bool:
-        return self.critic.has_manual_backward() and self.actor.has_manual_backward()
+        return (
+            self.critic.has_manual_backward()
+            and self.actor.has_manual_backward()
+            and self.config.pre_tanh_penalty == 0.0
+        )
 
     @property
     def manual_backward(self) -> bool:
@@ -196,7 +238,8 @@ class DDPG(OffPolicyAgent):
         if on and not self._has_manual_backward():
             raise ValueError(
                 f"{self.algorithm}: these networks have no hand-written backward (BatchNorm, "
-                "or an activation other than relu/tanh); manual_backward must stay False"
+                "an activation other than relu/tanh, or pre_tanh_penalty > 0); "
+                "manual_backward must stay False"
             )
         if on:
             self._gradients = HandWrittenGradients(
@@ -204,7 +247,11 @@ class DDPG(OffPolicyAgent):
             )
         else:
             self._gradients = AutogradGradients(
-                self.actor, self.critic, self.actor_optimizer, self.critic_optimizer
+                self.actor,
+                self.critic,
+                self.actor_optimizer,
+                self.critic_optimizer,
+                self.config.pre_tanh_penalty,
             )
 
     def _set_acting_mode(self) -> None:
@@ -305,9 +352,12 @@ class DDPG(OffPolicyAgent):
             self.actor.train()
         for _ in range(gradient_steps):
             batch = self.buffer.sample(cfg.batch_size)
-            obs = self.preprocess(batch.obs)
+            obs, next_obs = self.preprocess(batch.obs), self.preprocess(batch.next_obs)
+            if cfg.image_shift:  # DrQ: s and s' shifted independently
+                obs = random_shift(obs, cfg.image_shift, self.torch_generator)
+                next_obs = random_shift(next_obs, cfg.image_shift, self.torch_generator)
             # y = r + gamma (1 - d) min_i Q'_i(s', mu'(s') + clipped noise)
-            y = self.td_target(batch.rewards, self.preprocess(batch.next_obs), batch.terminated)
+            y = self.td_target(batch.rewards, next_obs, batch.terminated)
             # critic: minimise critic_loss = sum_i mean_b (Q_i(s, a) - y)^2
             q, error = self._gradients.critic_grads(obs, batch.actions, y)
             self._log_metric("critic_loss", error, critic_loss)  # reduced when logged

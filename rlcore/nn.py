@@ -270,6 +270,12 @@ class Actor(nn.Module):
             obs = self.input_norm(obs)
         return torch.tanh(self.net(obs))
 
+    def pre_tanh(self, obs: torch.Tensor) -> torch.Tensor:
+        """The output before the tanh (forward_normalized = tanh of it)."""
+        if self.input_norm is not None:
+            obs = self.input_norm(obs)
+        return self.net(obs)
+
     def to_box(self, y: torch.Tensor) -> torch.Tensor:
         """Actions in [-1, 1] -> the Box (unit_to_box)."""
         return unit_to_box(y, self.low, self.scale, self.high)
@@ -564,7 +570,8 @@ class ConvActor(Actor):
     """Actor on images: ConvEncoder -> FC `hidden` (ReLU) -> tanh, mapped to the Box.
 
     Same interface as Actor (forward_normalized, to_box, ...); no hand-written backward.
-    `final_layer_init` None: U(+-CNN_FINAL_LAYER_INIT).
+    `final_layer_init` None: U(+-CNN_FINAL_LAYER_INIT). `encoder`: another net's
+    ConvEncoder (the critic's) to use instead of an own one, see `share_encoder`.
     """
 
     def __init__(
@@ -577,14 +584,49 @@ class ConvActor(Actor):
         channels: Sequence[int] = (32, 32, 32),
         batch_norm: bool = False,
         final_layer_init: float | None = None,
+        encoder: ConvEncoder | None = None,
     ) -> None:
         bound = _conv_options("ConvActor", batch_norm, final_layer_init)
-        encoder = ConvEncoder(obs_shape, channels)
+        own = encoder is None
+        if own:
+            encoder = ConvEncoder(obs_shape, channels)
         super().__init__(encoder.out_dim, low, high, hidden, final_layer_init=bound)
-        self.encoder = encoder
+        if own:
+            self.encoder = encoder
+        else:
+            self.share_encoder(encoder)
+
+    @property
+    def shares_encoder(self) -> bool:
+        """True when the encoder is another net's (not a submodule of this actor)."""
+        return "encoder" not in self._modules
+
+    def share_encoder(self, encoder: ConvEncoder) -> None:
+        """Use `encoder` (e.g. the critic's) without owning it, as SAC-AE / DrQ do: it is not
+        a submodule (not in parameters(), state_dict() or the actor's optimiser), and its
+        features are computed without gradient, so the actor loss never trains it."""
+        if not isinstance(encoder, ConvEncoder):
+            raise TypeError(f"ConvActor.share_encoder needs a ConvEncoder, got {type(encoder)}")
+        if encoder.out_dim != self.net[0].in_features:
+            raise ValueError(
+                f"ConvActor.share_encoder: encoder gives {encoder.out_dim} features, the "
+                f"actor's first layer takes {self.net[0].in_features}"
+            )
+        self._modules.pop("encoder", None)
+        object.__setattr__(self, "encoder", encoder)  # a plain attribute, not registered
+
+    def features(self, obs: torch.Tensor) -> torch.Tensor:
+        """Encoder features; detached (no graph at all) when the encoder is shared."""
+        if self.shares_encoder:
+            with torch.no_grad():
+                return self.encoder(obs)
+        return self.encoder(obs)
+
+    def pre_tanh(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(self.features(obs))
 
     def forward_normalized(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.net(self.encoder(obs)))
+        return torch.tanh(self.pre_tanh(obs))
 
     def has_manual_backward(self) -> bool:
         return False

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from rlcore.buffers import ImageReplayBuffer
-from rlcore.ddpg import DDPG
+from rlcore.ddpg import DDPG, random_shift
 from rlcore.nn import CNN_FINAL_LAYER_INIT, ConvActor, ConvCritic, ConvEncoder
 from rlcore.td3 import TD3
 
@@ -127,3 +127,133 @@ def test_checkpoint_with_the_image_buffer_round_trips(tmp_path):
     assert isinstance(loaded.buffer, ImageReplayBuffer) and len(loaded.buffer) == 40
     for x, y in zip(agent.buffer.sample(8), loaded.buffer.sample(8), strict=True):
         torch.testing.assert_close(x, y)
+
+
+def tiny_image_agent(cls=DDPG, **changes):
+    venv = gym.make_vec(
+        "rlcore/DynamicObstacle-v0", num_envs=2, vectorization_mode="vector_entry_point"
+    )
+    small = dict(batch_size=8, buffer_size=300, learning_starts=16, actor_hidden=(32, 32),
+                 critic_hidden=(32, 32))  # fmt: skip
+    return cls(venv, seed=0, **{**small, **changes})
+
+
+@pytest.mark.parametrize("cls", [DDPG, TD3])
+def test_shared_encoder_is_the_critics_and_the_actor_loss_leaves_it_alone(cls):
+    """Bug caught (shared_encoder=True): the actor keeping its own encoder, the target actor
+    reading the online (not the target) critic's encoder, the encoder's parameters in the
+    actor's optimiser, or the actor loss reaching the encoder (features not detached)."""
+    agent = tiny_image_agent(cls, shared_encoder=True)
+    actor, critic = agent.actor, agent.critic
+    assert actor.shares_encoder and actor.encoder is critic.encoders[0]
+    assert agent.actor_target.encoder is agent.critic_target.encoders[0]
+    assert not any(isinstance(m, torch.nn.Conv2d) for m in actor.modules())
+    assert not any(k.startswith("encoder") for k in actor.state_dict())
+    obs = images(6)
+    for net in (actor, critic):
+        for p in net.parameters():
+            p.grad.zero_()
+    actor.forward_normalized(obs).pow(2).sum().backward()
+    assert all(p.grad.abs().sum() == 0 for p in critic.encoders[0].parameters())
+    assert actor.net[0].weight.grad.abs().sum() > 0
+    # A real actor step (after the critic step) leaves the encoder where the critic put it.
+    agent.learn(40)
+    enc = [p.detach().clone() for p in critic.encoders[0].parameters()]
+    agent._update_actor(agent.preprocess(agent.buffer.sample(8).obs))
+    assert all(torch.equal(a, b) for a, b in zip(enc, critic.encoders[0].parameters(), strict=True))
+    with torch.no_grad():  # acting uses the critic's (trained) encoder
+        expected = torch.tanh(actor.net(critic.encoders[0](obs)))
+    torch.testing.assert_close(actor.forward_normalized(obs), expected)
+
+
+def test_shared_encoder_needs_images_and_survives_a_checkpoint(tmp_path):
+    """Bug caught: shared_encoder accepted for vector observations (nothing to share), a
+    bad value accepted, or a loaded agent whose actor no longer reads the critic's encoder."""
+    with pytest.raises(ValueError, match="image observations"):
+        DDPG("Pendulum-v1", shared_encoder=True)
+    with pytest.raises(ValueError, match="shared_encoder"):
+        DDPG("Pendulum-v1", shared_encoder="yes")
+    agent = tiny_image_agent(shared_encoder=True)
+    agent.learn(40)
+    agent.save(tmp_path / "a.pt")
+    loaded = DDPG.load(tmp_path / "a.pt")
+    assert loaded.actor.encoder is loaded.critic.encoders[0]
+    obs = images(4).numpy()
+    np.testing.assert_array_equal(loaded.act(obs), agent.act(obs))
+
+
+@pytest.mark.parametrize("image", [False, True])
+def test_pre_tanh_penalty_adds_its_analytic_gradient(image):
+    """Bug caught (pre_tanh_penalty=c): the penalty missing, on the tanh output instead of
+    before it, or with the wrong scale: the actor's last-layer gradient changes by exactly
+    d/dtheta c mean(u^2) = 2c/(B A) sum_b u_b h_b (bias: h = 1)."""
+    c = 0.05
+    if image:
+        agent = tiny_image_agent(pre_tanh_penalty=c)
+        obs = images(8)
+    else:
+        agent = DDPG("Pendulum-v1", seed=0, pre_tanh_penalty=c, actor_hidden=(16,),
+                     critic_hidden=(16,))  # fmt: skip
+        obs = torch.randn(8, 3)
+
+    def hidden_of(x):  # the last layer's input h
+        x = agent.actor.features(x) if image else x
+        for layer in list(agent.actor.net)[:-1]:
+            x = layer(x)
+        return x
+
+    assert agent.manual_backward is False  # the penalty is differentiated by autograd
+    with pytest.raises(ValueError, match="pre_tanh_penalty"):
+        agent.manual_backward = True
+    last = agent.actor.net[-1]
+    grads = agent._gradients
+    grads.actor_grads(obs)
+    with_penalty = (last.weight.grad.clone(), last.bias.grad.clone())
+    grads.pre_tanh_penalty = 0.0
+    grads.actor_grads(obs)
+    with torch.no_grad():
+        u, h = agent.actor.pre_tanh(obs), hidden_of(obs)
+        scale = 2 * c / u.numel()
+        torch.testing.assert_close(with_penalty[1] - last.bias.grad, scale * u.sum(0))
+        torch.testing.assert_close(with_penalty[0] - last.weight.grad, scale * u.T @ h)
+    with pytest.raises(ValueError, match="pre_tanh_penalty"):
+        DDPG("Pendulum-v1", pre_tanh_penalty=-1.0)
+
+
+def test_random_shift_moves_each_stack_as_one_within_the_pad():
+    """Bug caught (image_shift): frames of one stack shifted differently, shifts beyond the
+    pad, the same shift for the whole batch, or the dtype changed (the CNN needs uint8)."""
+    pad, b = 4, 64
+    x = torch.zeros(b, *SHAPE, dtype=torch.uint8)
+    x[:, :, 30, 20] = 255  # one white pixel in every frame
+    g = torch.Generator().manual_seed(0)
+    y = random_shift(x, pad, g)
+    assert y.dtype == torch.uint8 and y.shape == x.shape
+    offsets = set()
+    for i in range(b):
+        where = (y[i] == 255).nonzero()  # (frame, row, col) of the moved pixel
+        assert len(where) == SHAPE[0] and (where[:, 1:] == where[0, 1:]).all()
+        dr, dc = int(where[0, 1]) - 30, int(where[0, 2]) - 20
+        assert abs(dr) <= pad and abs(dc) <= pad
+        offsets.add((dr, dc))
+    assert len(offsets) > 10
+    edge = torch.arange(64, dtype=torch.uint8).repeat(1, 4, 64, 1)  # column index as value
+    shifted = random_shift(edge, pad, g)[0, 0, 0].long()  # the edge column repeated
+    dc = int(shifted[32]) - 32
+    assert abs(dc) <= pad
+    assert torch.equal(shifted, (torch.arange(64) + dc).clamp(0, 63))
+    assert torch.equal(random_shift(x, 0, g), x)
+
+
+def test_image_shift_feeds_the_critic_shifted_images():
+    """Bug caught: image_shift accepted for vectors or without effect on the update."""
+    with pytest.raises(ValueError, match="image observations"):
+        DDPG("Pendulum-v1", image_shift=4)
+    with pytest.raises(ValueError, match="image_shift"):
+        DDPG("Pendulum-v1", image_shift=-1)
+    runs = []
+    for shift in (0, 4):
+        agent = tiny_image_agent(image_shift=shift)
+        agent.learn(40)
+        runs.append(agent.critic.encoders[0].convs[0].weight.detach().clone())
+    assert not torch.equal(*runs)

@@ -33,6 +33,29 @@ def test_stage_probe_records_once_per_stage():
     assert probe.q == [10.0, 35.0, 35.0]  # q at the call that crossed each stage
 
 
+def test_image_variants_carry_the_remedy_and_the_probe_reads_the_pre_tanh():
+    """Bug caught: the pre-tanh penalty dropped from the image variants (their actors then
+    saturate, docs/obstacle.md), or pre_tanh_abs reading the tanh output instead of u."""
+    import torch
+
+    from rlcore.ddpg import DDPG
+
+    for key, variant in obstacle.VARIANTS.items():
+        on = variant.config.get("pre_tanh_penalty", 0.0) > 0
+        assert on == key.endswith("-image"), key
+    agent = DDPG("Pendulum-v1", seed=0, actor_hidden=(8,), critic_hidden=(8,))
+    with torch.no_grad():
+        agent.actor.net[-1].bias.fill_(5.0)  # saturated: tanh(u) ~ 1, u ~ 5
+    states = np.zeros((4, 3), np.float32)
+    u = obstacle.pre_tanh_abs(agent, states)
+    assert u.shape == (4, 1) and np.all(u > 4.5)
+    probe = obstacle.StageProbe(states, stage_updates=1)
+    agent.num_updates = 1
+    probe(agent)
+    assert probe.pre_tanh == [pytest.approx(float(np.median(u)))]
+    assert obstacle.pre_tanh_abs(ConstantAgent([0.0, 0.0]), states) is None
+
+
 def test_evaluate_rates_classifies_outcomes():
     """Bug caught: a wall run counted as a collision or rates not summing to one."""
     out = obstacle.evaluate_rates(ConstantAgent([1.0, -1.0]), {"obs_type": "vector"}, 5, 0)
