@@ -4,12 +4,15 @@ DDPG on `rlcore/DynamicObstacle-v0` images (4 x 64 x 64, the nets of rlcore.nn: 
 layers of 32 filters, FC 200-200), replay filled with random-action transitions, then
 `agent._train(1)` timed in a loop (as benchmarks/speed.py does) and profiled once with
 torch.profiler: the convolution share is the CPU self time of the conv forward/backward
-ops over the total. Run: `OMP_NUM_THREADS=1 python -m benchmarks.cnn_update`.
+ops over the total. Run: `OMP_NUM_THREADS=1 python -m benchmarks.cnn_update`;
+`--settings - pre_tanh_penalty=1e-3 shared_encoder=True,pre_tanh_penalty=1e-3` times each
+comma-separated set of config changes ("-": none) in the same run.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import os
 import statistics
 import time
@@ -27,7 +30,17 @@ from rlcore.td3 import TD3
 CONV_OPS = ("conv", "convolution")  # aten::conv2d, aten::mkldnn_convolution, ..._backward
 
 
-def make_agent(batch_size: int, algorithm: str = "DDPG") -> DDPG:
+def parse_settings(text: str) -> dict:
+    """ "a=1,b=True" -> {"a": 1, "b": True}; "-" -> {}."""
+    if text == "-":
+        return {}
+    pairs = [item.split("=", 1) for item in text.split(",")]
+    if any(len(p) != 2 for p in pairs):
+        raise SystemExit(f"--settings: expected KEY=VALUE[,KEY=VALUE...] or '-', got {text!r}")
+    return {k.strip(): ast.literal_eval(v.strip()) for k, v in pairs}
+
+
+def make_agent(batch_size: int, algorithm: str = "DDPG", **changes) -> DDPG:
     venv = gym.make_vec(
         "rlcore/DynamicObstacle-v0", num_envs=16, vectorization_mode="vector_entry_point"
     )
@@ -39,6 +52,7 @@ def make_agent(batch_size: int, algorithm: str = "DDPG") -> DDPG:
         learning_starts=10**9,  # fill the buffer only
         actor_hidden=(200, 200),
         critic_hidden=(200, 200),
+        **changes,
     )
     agent.learn(2_000)
     return agent
@@ -72,22 +86,28 @@ def main() -> None:
     parser.add_argument("--algorithms", nargs="+", default=["DDPG", "TD3"])
     parser.add_argument("--updates", type=int, default=20, help="per timing repeat")
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--settings", nargs="+", default=["-"], help="config changes per row")
     args = parser.parse_args()
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} thread(s), load average "
         f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
     )
-    print("| algorithm | batch | ms / update (wall) | ms / update (CPU) | share in convolutions |")
-    print("| --- | ---: | ---: | ---: | ---: |")
+    print(
+        "| algorithm | settings | batch | ms / update (wall) | ms / update (CPU) "
+        "| share in convolutions |"
+    )
+    print("| --- | --- | ---: | ---: | ---: | ---: |")
     for algorithm in args.algorithms:
         for b in args.batch_sizes:
-            agent = make_agent(b, algorithm)
-            wall, cpu = time_update(agent, args.repeats, args.updates)
-            share = conv_share(agent, args.updates)
-            print(
-                f"| {algorithm} | {b} | {wall * 1e3:.1f} | {cpu * 1e3:.1f} | {share:.0%} |",
-                flush=True,
-            )
+            for text in args.settings:
+                agent = make_agent(b, algorithm, **parse_settings(text))
+                wall, cpu = time_update(agent, args.repeats, args.updates)
+                share = conv_share(agent, args.updates)
+                print(
+                    f"| {algorithm} | {text} | {b} | {wall * 1e3:.1f} | {cpu * 1e3:.1f} "
+                    f"| {share:.0%} |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":
