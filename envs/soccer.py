@@ -22,6 +22,10 @@ based on Policy Gradient") is silent, each a constructor kwarg (docs/soccer.md h
   obstacle (`obs_with_obstacles`; default: 4-d when `n_obstacles > 0`); centre-to-centre
   distances in metres, angles of the direction to the point relative to the heading,
   wrapped into [-pi, pi). Without any obstacle, dist_o = `NO_OBSTACLE_DIST` and angle_o = 0.
+  `observed_obstacles=k` (ours; default 1, the paper's state) gives the k nearest obstacles,
+  nearest first: (dist_t, angle_t, dist_1, angle_1, ..., dist_k, angle_k), a missing one
+  read as (`NO_OBSTACLE_DIST`, 0). `obstacle_range=r` (ours; default None, unlimited)
+  observes an obstacle farther than r m as missing, read as (r, 0) as are missing ones.
 - Reward `"shaped"` (default, `shaped_reward`) or `"paper"` (`paper_reward`, the paper's
   ratio with its singularities guarded).
 - Episodes: start, heading and target uniform over the play area (target at least
@@ -173,13 +177,15 @@ def greedy_action(
     """A hand-written controller: turn towards the target, and away from an obstacle ahead.
 
     A target inside the turning circle on its side cannot be reached by turning, so the
-    robot goes straight until it is outside. Used by the viewer without a policy and as a
-    test oracle; not a learned baseline.
+    robot goes straight until it is outside. With k observed obstacles (2 + 2k values) it
+    steers away from the nearest one that is within `avoid_within` and inside the `cone`
+    ahead. Used by the viewer without a policy and as a test oracle; not a learned baseline.
     """
     obs = np.asarray(obs, dtype=np.float64).reshape(-1)
     dist, angle = obs[0], obs[1]
-    if obs.size == 4 and obs[2] < avoid_within and abs(obs[3]) < cone:
-        return RIGHT if obs[3] >= 0 else LEFT
+    for d_o, a_o in obs[2:].reshape(-1, 2):  # nearest first
+        if d_o < avoid_within and abs(a_o) < cone:
+            return RIGHT if a_o >= 0 else LEFT
     if abs(angle) < 0.1:
         return FORWARD
     # Turning centre at (0, +-R) in the robot frame, on the target's side.
@@ -221,6 +227,8 @@ class SoccerNavCore(BatchedCore):
         num_envs: int = 1,
         n_obstacles: int | tuple[int, int] = 0,
         obs_with_obstacles: bool | None = None,
+        observed_obstacles: int = 1,
+        obstacle_range: float | None = None,
         reward: str = "shaped",
         shaped_weights: dict[str, float] | None = None,
         obstacle_placement: str = "line",
@@ -245,6 +253,14 @@ class SoccerNavCore(BatchedCore):
             raise ValueError(
                 "n_obstacles must be a non-negative integer or a range (lo, hi) with "
                 f"0 <= lo <= hi, got {n_obstacles!r}"
+            )
+        if not (isinstance(observed_obstacles, (int, np.integer)) and observed_obstacles >= 1):
+            raise ValueError(
+                f"observed_obstacles must be an integer >= 1, got {observed_obstacles!r}"
+            )
+        if obstacle_range is not None and not 0 < obstacle_range <= OBS_DIST_HIGH:
+            raise ValueError(
+                f"obstacle_range must be None or in (0, {OBS_DIST_HIGH}] m, got {obstacle_range!r}"
             )
         if reward not in ("shaped", "paper"):
             raise ValueError(f"reward must be 'shaped' or 'paper', got {reward!r}")
@@ -282,6 +298,10 @@ class SoccerNavCore(BatchedCore):
         self.obs_with_obstacles = (
             self.n_obstacles > 0 if obs_with_obstacles is None else bool(obs_with_obstacles)
         )
+        self.observed_obstacles = int(observed_obstacles)
+        self.obstacle_range = None if obstacle_range is None else float(obstacle_range)
+        # dist observed for a missing (or out-of-range) obstacle
+        self.absent_dist = NO_OBSTACLE_DIST if obstacle_range is None else self.obstacle_range
         self.reward = reward
         self.shaped_weights = weights
         self.obstacle_placement = obstacle_placement
@@ -307,12 +327,11 @@ class SoccerNavCore(BatchedCore):
 
         self.single_action_space = gym.spaces.Discrete(3)
         pi = np.float32(np.pi)
-        if self.obs_with_obstacles:
-            low = np.array([0.0, -pi, 0.0, -pi], dtype=np.float32)
-            high = np.array([OBS_DIST_HIGH, pi, OBS_DIST_HIGH, pi], dtype=np.float32)
-        else:
-            low = np.array([0.0, -pi], dtype=np.float32)
-            high = np.array([OBS_DIST_HIGH, pi], dtype=np.float32)
+        pairs = 1 + (self.observed_obstacles if self.obs_with_obstacles else 0)
+        low = np.tile(np.array([0.0, -pi], dtype=np.float32), pairs)
+        high = np.tile(np.array([OBS_DIST_HIGH, pi], dtype=np.float32), pairs)
+        if self.obstacle_range is not None:
+            high[2::2] = np.float32(self.obstacle_range)
         self.single_observation_space = gym.spaces.Box(low, high, dtype=np.float32)
 
         n = self.num_envs
@@ -326,7 +345,7 @@ class SoccerNavCore(BatchedCore):
         self.straight_line = np.zeros(n)
         self._trail = np.zeros((n, _TRAIL_CAP, 2))
         self._trail_len = np.zeros(n, dtype=np.int64)
-        self._features = np.zeros((n, 4))
+        self._features = np.zeros((n, 2 + 2 * self.observed_obstacles))
         self._frame = None  # (figure, canvas, scene) of render_frame, made on first use
 
     # ------------------------------------------------------------------ episodes
@@ -447,30 +466,39 @@ class SoccerNavCore(BatchedCore):
 
     # ------------------------------------------------------------------ dynamics
     def _compute_features(self) -> np.ndarray:
-        """(dist_t, angle_t, dist_o, angle_o) of every env; dist_o NaN without obstacles."""
+        """(dist_t, angle_t, dist_1, angle_1, ..., dist_k, angle_k) of every env for the
+        k = `observed_obstacles` nearest obstacles, nearest first; dist NaN (angle 0) where
+        fewer than k exist. Columns 2, 3 are the nearest obstacle whatever k is."""
         rel = self.goal - self.pos
-        dist_t = np.hypot(rel[:, 0], rel[:, 1])
-        angle_t = wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - self.heading)
-        feats = np.empty((self.num_envs, 4))
-        feats[:, 0], feats[:, 1] = dist_t, angle_t
-        feats[:, 2], feats[:, 3] = np.nan, 0.0
+        k = self.observed_obstacles
+        feats = np.empty((self.num_envs, 2 + 2 * k))
+        feats[:, 0] = np.hypot(rel[:, 0], rel[:, 1])
+        feats[:, 1] = wrap_angle(np.arctan2(rel[:, 1], rel[:, 0]) - self.heading)
+        feats[:, 2::2], feats[:, 3::2] = np.nan, 0.0
         if self.obstacle_active.shape[1]:
             rel_o = self.obstacles_xy - self.pos[:, None]
             d = np.where(self.obstacle_active, np.hypot(rel_o[..., 0], rel_o[..., 1]), np.inf)
-            j = np.argmin(d, axis=1)
-            rows = np.arange(self.num_envs)
-            has = np.isfinite(d[rows, j])
-            near = rel_o[rows, j]
-            feats[has, 2] = d[rows, j][has]
-            feats[has, 3] = wrap_angle(np.arctan2(near[has, 1], near[has, 0]) - self.heading[has])
+            order = np.argsort(d, axis=1, kind="stable")[:, :k]
+            rows = np.arange(self.num_envs)[:, None]
+            dist, near = d[rows, order], rel_o[rows, order]
+            angle = wrap_angle(np.arctan2(near[..., 1], near[..., 0]) - self.heading[:, None])
+            has = np.isfinite(dist)
+            cols = 2 + 2 * np.arange(order.shape[1])
+            feats[:, cols] = np.where(has, dist, np.nan)
+            feats[:, cols + 1] = np.where(has, angle, 0.0)
         return feats
 
     def observe(self) -> np.ndarray:
         f = self._features
-        cols = 4 if self.obs_with_obstacles else 2
+        cols = f.shape[1] if self.obs_with_obstacles else 2
         obs = f[:, :cols].astype(np.float32)
-        if cols == 4:
-            obs[:, 2] = np.where(np.isnan(f[:, 2]), NO_OBSTACLE_DIST, f[:, 2])
+        if cols > 2:
+            d = f[:, 2:cols:2]
+            absent = np.isnan(d)
+            if self.obstacle_range is not None:
+                absent |= d > self.obstacle_range
+                obs[:, 3::2][absent] = 0.0
+            obs[:, 2::2] = np.where(absent, self.absent_dist, d)
         # float32(pi) > pi: an angle just below pi rounds up to it; [-pi, pi) maps it to -pi.
         angles = obs[:, 1::2]
         angles[angles >= np.float32(np.pi)] = -np.float32(np.pi)
@@ -767,6 +795,7 @@ class SoccerViewer:
         obs_with_obstacles: bool | None = None,
         seed: int = 0,
         figure=None,
+        observed_obstacles: int = 1,
         interval_ms: int = 50,
     ) -> None:
         self.act = act or greedy_action
@@ -774,6 +803,7 @@ class SoccerViewer:
             1,
             n_obstacles=n_obstacles,
             obs_with_obstacles=True if obs_with_obstacles is None else obs_with_obstacles,
+            observed_obstacles=observed_obstacles,
             max_episode_steps=None,
         )
         self.rng = np.random.default_rng(seed)

@@ -57,6 +57,7 @@ BLOCK = 100  # tasks per point of the success curve (the paper's "every 100 task
 TEST_OBSTACLES = (1, 3, 5)  # for the 4-d agents; the 2-d ones are tested with none
 EVAL_TASKS = 300
 TARGET_FREE, TARGET_OBSTACLES = 0.99, 0.95  # ours (issue 12), with 0 and 3 obstacles
+KEEP_BEST_TASKS = 500  # held-out tasks per KeepBest evaluation (at most RLCORE_SOCCER_EVAL)
 FEASIBILITY_TASKS = {3: 200, 5: 100}  # scenes searched per obstacle count (quick: a fifth;
 # at most RLCORE_SOCCER_EVAL)
 
@@ -83,10 +84,18 @@ DDQN = dict(
 )
 CURRICULUM = {"n_obstacles": [1, 2]}
 FINETUNE = {"n_obstacles": [3, 5]}
+# Ours (issue 12's targets): a stronger heading term without obstacles (the 2-d policies
+# fail by driving on with the target behind, into a wall they cannot see), and the
+# 3 nearest obstacles, those beyond 2 m read as missing, with them.
+HEADING = {"shaped_weights": {"heading": 1.0}}
+NEAREST3 = {"observed_obstacles": 3, "obstacle_range": 2.0}
 
 
-def _variant(label, algorithm, config, env_kwargs, budget, quick, task, num_envs, finetune=0.5):
-    """`finetune`: the share of an obstacle variant's budget spent on 3-5 obstacles."""
+def _variant(
+    label, algorithm, config, env_kwargs, budget, quick, task, num_envs, finetune=0.5, **params
+):
+    """`finetune`: the share of an obstacle variant's budget spent on 3-5 obstacles;
+    `params`: further run params (`keep_best`: evaluations for `KeepBest`; `feasibility`)."""
     return Variant(
         label,
         algorithm,
@@ -95,25 +104,49 @@ def _variant(label, algorithm, config, env_kwargs, budget, quick, task, num_envs
         budget=budget,
         quick_budget=quick,
         num_envs=num_envs,
-        params={"task": task, "finetune": finetune},
+        params={"task": task, "finetune": finetune, **params},
     )
 
 
 # Longest first (the pool starts runs in table order).
 VARIANTS: dict[str, Variant] = {
-    "ddqn-obstacles": _variant(
-        "Double DQN, obstacles", "DQN", DDQN, CURRICULUM, 120_000, 30_000, "obstacles", 4
-    ),
-    "reinforce-large-obstacles": _variant(
-        "REINFORCE 4-64-64-3 + value baseline + entropy (ours), obstacles",
+    "reinforce-large-nearest3": _variant(
+        "REINFORCE 8-64-64-3 + value baseline + entropy, 3 nearest obstacles (ours), obstacles",
         "REINFORCE",
         LARGE_NET,
-        CURRICULUM,
+        {**CURRICULUM, **NEAREST3},
         1_500_000,
         60_000,
         "obstacles",
         10,
         finetune=0.75,
+        keep_best=10,
+    ),
+    "ddqn-obstacles-long": _variant(
+        "Double DQN 4-64-64-3, 300k steps, best of 10 (ours), obstacles",
+        "DQN",
+        DDQN,
+        CURRICULUM,
+        300_000,
+        30_000,
+        "obstacles",
+        4,
+        finetune=2 / 3,
+        keep_best=10,
+    ),
+    "ddqn-free-heading": _variant(
+        "Double DQN 2-64-64-3, heading weight 1, 150k steps, best of 15 (ours)",
+        "DQN",
+        DDQN,
+        HEADING,
+        150_000,
+        20_000,
+        "free",
+        4,
+        keep_best=15,
+    ),
+    "ddqn-obstacles": _variant(
+        "Double DQN, obstacles", "DQN", DDQN, CURRICULUM, 120_000, 30_000, "obstacles", 4
     ),
     "reinforce-obstacles": _variant(
         "REINFORCE 4-7-3 (paper), obstacles",
@@ -156,6 +189,17 @@ VARIANTS: dict[str, Variant] = {
         "reference",
         1,
     ),
+    "greedy-reference-nearest3": _variant(
+        "hand-written greedy controller, 3 nearest obstacles (reference, not learned)",
+        "greedy",
+        {},
+        NEAREST3,
+        0,
+        0,
+        "reference",
+        1,
+        feasibility=False,
+    ),
 }
 
 
@@ -183,15 +227,25 @@ def success_blocks(episodes: Sequence[Mapping[str, Any]], block: int = BLOCK) ->
 
 
 def evaluate_tasks(
-    act, n_obstacles: int, with_obstacles: bool, n_tasks: int, seed: int, num_envs: int = 50
+    act,
+    n_obstacles: int,
+    with_obstacles: bool,
+    n_tasks: int,
+    seed: int,
+    num_envs: int = 50,
+    env_kwargs: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """`n_tasks` fresh random tasks (each of `num_envs` envs plays an equal share, so short
     episodes are not over-represented): outcome rates, path length / straight line on
-    successes, and success against the initial |angle_t|."""
+    successes, and success against the initial |angle_t|. `env_kwargs`: further
+    `SoccerNavCore` options (e.g. `observed_obstacles`)."""
     from envs.soccer import make_vector_env
 
     venv = make_vector_env(
-        num_envs=num_envs, n_obstacles=n_obstacles, obs_with_obstacles=with_obstacles
+        num_envs=num_envs,
+        n_obstacles=n_obstacles,
+        obs_with_obstacles=with_obstacles,
+        **dict(env_kwargs or {}),
     )
     obs, _ = venv.reset(seed=seed)
     quota = np.full(num_envs, n_tasks // num_envs) + (np.arange(num_envs) < n_tasks % num_envs)
@@ -230,6 +284,63 @@ def evaluate_tasks(
         "success_wide_start": float(ok[wide].mean()) if wide.any() else None,
         "tasks": len(rows),
     }
+
+
+class KeepBest:
+    """learn() callback keeping the best policy, as SB3's EvalCallback: every `every`
+    environment steps the greedy policy's success on `n_tasks` held-out tasks (their own
+    `seed`, not the test tasks' seeds) with `n_obstacles` is measured, and `restore()`
+    loads the policy net with the highest one back into the agent (DQN: the Q-net, whose
+    argmax acts; REINFORCE: the actor). Ties keep the later one. `trace` holds (step,
+    success) of every evaluation, `best_step` the chosen one."""
+
+    def __init__(
+        self,
+        every: int,
+        n_obstacles: int,
+        env_kwargs: Mapping[str, Any] | None = None,
+        n_tasks: int = 200,
+        seed: int = 30_000,
+    ) -> None:
+        if every < 1:
+            raise ValueError(f"KeepBest: every must be >= 1 step, got {every}")
+        self.every, self.n_obstacles, self.n_tasks, self.seed = every, n_obstacles, n_tasks, seed
+        self.env_kwargs = dict(env_kwargs or {})
+        self.trace: list[tuple[int, float]] = []
+        self.best_step: int | None = None
+        self._best = -1.0
+        self._state: dict[str, Any] | None = None
+        self._next = every
+
+    def __call__(self, agent: Any) -> None:
+        if agent.num_timesteps < self._next:
+            return
+        self._next = (agent.num_timesteps // self.every + 1) * self.every
+        self.evaluate(agent)
+
+    def evaluate(self, agent: Any) -> float:
+        """Measure the agent's greedy success now and keep its policy if it is the best."""
+        import copy
+
+        with_obstacles = agent.observation_space.shape != (2,)
+        success = evaluate_tasks(
+            lambda o: agent.act(o, deterministic=True),
+            self.n_obstacles,
+            with_obstacles,
+            self.n_tasks,
+            seed=self.seed,
+            env_kwargs=self.env_kwargs,
+        )["success"]
+        self.trace.append((int(agent.num_timesteps), success))
+        if success >= self._best:
+            self._best, self.best_step = success, int(agent.num_timesteps)
+            self._state = copy.deepcopy(agent.policy.state_dict())
+        return success
+
+    def restore(self, agent: Any) -> None:
+        """Load the best policy net into `agent` (nothing to do if none was evaluated)."""
+        if self._state is not None:
+            agent.policy.load_state_dict(self._state)
 
 
 def greedy_batch(obs: np.ndarray) -> np.ndarray:
@@ -312,27 +423,42 @@ def reference_scenes(n_obstacles: int, n_tasks: int, seed: int) -> dict[str, Any
 
 
 def execute_reference(spec: RunSpec) -> dict:
-    """The greedy controller on the test tasks (no obstacles and 1, 3, 5), and the
-    feasibility search on FEASIBILITY_TASKS scenes."""
+    """The greedy controller on the test tasks (no obstacles and 1, 3, 5; the variant's
+    env_kwargs choose its observation, e.g. the k nearest obstacles), and, unless
+    params["feasibility"] is False, the feasibility search on FEASIBILITY_TASKS scenes."""
     start = time.perf_counter()
     n_eval = int(os.environ.get("RLCORE_SOCCER_EVAL", EVAL_TASKS))
     tests = {
-        f"{k}-greedy": evaluate_tasks(greedy_batch, k, k > 0, n_eval, seed=10_000 + spec.seed)
+        f"{k}-greedy": evaluate_tasks(
+            greedy_batch, k, k > 0, n_eval, seed=10_000 + spec.seed, env_kwargs=spec.env_kwargs
+        )
         for k in (0, *TEST_OBSTACLES)
     }
-    scale = 5 if spec.params.get("quick") else 1
-    feasibility = {
-        str(k): reference_scenes(k, max(min(n // scale, n_eval), 1), seed=20_000 + k)
-        for k, n in FEASIBILITY_TASKS.items()
-    }
-    return {"tests": tests, "feasibility": feasibility, "wall_s": time.perf_counter() - start}
+    out: dict[str, Any] = {"tests": tests}
+    if spec.params.get("feasibility", True):
+        scale = 5 if spec.params.get("quick") else 1
+        out["feasibility"] = {
+            str(k): reference_scenes(k, max(min(n // scale, n_eval), 1), seed=20_000 + k)
+            for k, n in FEASIBILITY_TASKS.items()
+        }
+    out["wall_s"] = time.perf_counter() - start
+    return out
 
 
-def successive_targets(act, with_obstacles: bool, n_targets: int = 10, seed: int = 0) -> dict:
+def successive_targets(
+    act,
+    with_obstacles: bool,
+    n_targets: int = 10,
+    seed: int = 0,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> dict:
     """Fig. 4: one robot driven through `n_targets` successive random targets (no time
-    limit per target beyond 300 steps); its trail, the targets and which were reached."""
+    limit per target beyond 300 steps); its trail, the targets and which were reached.
+    `env_kwargs`: further `SoccerNavCore` options (e.g. `observed_obstacles`)."""
     rng = np.random.default_rng(seed)
-    core = SoccerNavCore(1, obs_with_obstacles=with_obstacles, max_episode_steps=None)
+    core = SoccerNavCore(
+        1, obs_with_obstacles=with_obstacles, max_episode_steps=None, **dict(env_kwargs or {})
+    )
     core.reset_envs(np.ones(1, dtype=bool), rng, None)
     trail, targets, reached = [core.pos[0].tolist()], [], []
     for _ in range(n_targets):
@@ -354,16 +480,22 @@ def successive_targets(act, with_obstacles: bool, n_targets: int = 10, seed: int
     return {"trail": trail, "targets": targets, "reached": reached}
 
 
-def obstacle_scenes(act, n_scenes: int = 2, starts: int = 6, seed: int = 0) -> list[dict]:
+def obstacle_scenes(
+    act,
+    n_scenes: int = 2,
+    starts: int = 6,
+    seed: int = 0,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> list[dict]:
     """Fig. 5: scenes of 5 obstacles near a target, several random starts each; every
-    trail with its outcome."""
+    trail with its outcome. `env_kwargs`: further options of the driving env."""
     rng = np.random.default_rng(seed)
     scenes = []
     for _ in range(n_scenes):
         layout = SoccerNavCore(1, n_obstacles=5)
         layout.reset_envs(np.ones(1, dtype=bool), rng, None)
         goal, obstacles = layout.goal[0], layout.obstacles(0)
-        core = SoccerNavCore(starts, n_obstacles=5)
+        core = SoccerNavCore(starts, n_obstacles=5, **dict(env_kwargs or {}))
         start = np.zeros((starts, 3))
         for i in range(starts):
             while True:
@@ -409,12 +541,16 @@ def obstacle_scenes(act, n_scenes: int = 2, starts: int = 6, seed: int = 0) -> l
 
 def execute(spec: RunSpec, run_dir: Path) -> dict:
     """Train (obstacle variants: 1-2 obstacles, then the `finetune` share with 3-5), then
-    test on fresh tasks; seed 0 also records the Fig. 4 / Fig. 5 trajectories. The
-    reference variant trains nothing (`execute_reference`)."""
+    test on fresh tasks; seed 0 also records the Fig. 4 / Fig. 5 trajectories. With
+    params["keep_best"] = n, the policy is measured n times over training on held-out tasks
+    (`KeepBest`; 0 or 3 obstacles) and the best one is tested. The reference variant trains
+    nothing (`execute_reference`)."""
     if spec.params["task"] == "reference":
         return execute_reference(spec)
     num_envs = int(spec.params.get("num_envs", 1))
     obstacles = spec.params["task"] == "obstacles"
+    # Options of the observation (e.g. observed_obstacles) hold in training and in tests.
+    obs_kwargs = {k: v for k, v in spec.env_kwargs.items() if k != "n_obstacles"}
     config = _config(spec)
     first = spec.budget - round(spec.budget * spec.params.get("finetune", 0.5))
     train_spec = RunSpec(
@@ -427,15 +563,29 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
         env_kwargs=spec.env_kwargs,
         params=spec.params,
     )
+    keep = None
+    if spec.params.get("keep_best"):
+        keep = KeepBest(
+            max(spec.budget // int(spec.params["keep_best"]), 1),
+            3 if obstacles else 0,
+            obs_kwargs,
+            n_tasks=min(KEEP_BEST_TASKS, int(os.environ.get("RLCORE_SOCCER_EVAL", EVAL_TASKS))),
+            seed=30_000 + spec.seed,
+        )
     start = time.perf_counter()
-    agent, _ = common.train_agent(train_spec, None if obstacles else run_dir)
+    agent, _ = common.train_agent(train_spec, None, callback=keep)
     if obstacles:
-        agent.set_env(common.make_env(spec.env_id, FINETUNE, num_envs))
-        agent.learn(spec.budget - first)
-        agent.save(run_dir / "agent.pt")
-        write_csv(run_dir / "episodes.csv", agent.episodes)
+        agent.set_env(common.make_env(spec.env_id, {**spec.env_kwargs, **FINETUNE}, num_envs))
+        agent.learn(spec.budget - first, callback=keep)
+    if keep is not None:
+        keep.evaluate(agent)  # the last policy is a candidate too
+        keep.restore(agent)
     train_time = time.perf_counter() - start
-    with_obstacles = agent.observation_space.shape == (4,)
+    agent.save(run_dir / "agent.pt")
+    for name, rows in (("episodes.csv", agent.episodes), ("metrics.csv", agent.history)):
+        if rows:
+            write_csv(run_dir / name, rows)
+    with_obstacles = agent.observation_space.shape != (2,)
     n_eval = int(os.environ.get("RLCORE_SOCCER_EVAL", EVAL_TASKS))
     tests: dict[str, dict] = {}
     for k in TEST_OBSTACLES if with_obstacles else (0,):
@@ -445,7 +595,7 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
                 return agent.act(obs, deterministic=deterministic)
 
             tests[f"{k}-{mode}"] = evaluate_tasks(
-                act, k, with_obstacles, n_eval, seed=10_000 + spec.seed
+                act, k, with_obstacles, n_eval, seed=10_000 + spec.seed, env_kwargs=obs_kwargs
             )
     out = {
         "success_blocks": success_blocks(agent.episodes),
@@ -456,14 +606,16 @@ def execute(spec: RunSpec, run_dir: Path) -> dict:
         "steps_per_s": agent.num_timesteps / max(train_time, 1e-9),
         "tests": tests,
     }
+    if keep is not None:
+        out["keep_best"] = {"best_step": keep.best_step, "trace": keep.trace}
     if spec.seed == 0:
 
         def greedy(obs):
             return agent.act(obs, deterministic=True)
 
-        out["fig4"] = successive_targets(greedy, with_obstacles)
+        out["fig4"] = successive_targets(greedy, with_obstacles, env_kwargs=obs_kwargs)
         if with_obstacles:
-            out["fig5"] = obstacle_scenes(greedy)
+            out["fig5"] = obstacle_scenes(greedy, env_kwargs=obs_kwargs)
     return out
 
 
@@ -722,6 +874,33 @@ def report(results: list[RunResult], out_dir: Path, context: ReportContext) -> N
             )
             doc.section(f"Fig. 5: obstacle scenes, {label}")
             doc.figure(p, "blue: success, red: collision, purple: wall, orange: time-out")
+
+    rows = []
+    for key, rs in groups.items():
+        for r in rs:
+            kb = r.metrics.get("keep_best")
+            if not kb:
+                continue
+            held_out = [s for _, s in kb["trace"]]
+            test = "3-greedy" if VARIANTS[key].params["task"] == "obstacles" else "0-greedy"
+            rows.append(
+                [VARIANTS[key].label, r.spec.seed, len(held_out), kb["best_step"],
+                 fmt(max(held_out, default=None)), fmt(held_out[-1] if held_out else None),
+                 fmt(r.metrics["tests"][test]["success"])]
+            )  # fmt: skip
+    if rows:
+        doc.section(
+            "Best policy of periodic evaluations (KeepBest)",
+            f"Variants with keep_best: greedy success on {KEEP_BEST_TASKS} held-out tasks "
+            "(their own seeds, not the test tasks) at regular steps; the best policy is the "
+            "one tested.",
+        )
+        doc.table(
+            "keep_best",
+            ["variant", "seed", "evaluations", "best at step", "best held-out",
+             "last held-out", "test success"],
+            rows,
+        )  # fmt: skip
 
     header, rows = common.budget_table(groups, VARIANTS)
     doc.section("Budgets and training speed")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -18,24 +19,33 @@ import rlcore
 from envs.soccer import SoccerViewer
 
 
-def load_policy(path: str, deterministic: bool = True) -> tuple[Callable[[np.ndarray], int], bool]:
-    """`(act, obs_with_obstacles)` of an rlcore checkpoint trained on SoccerNav.
+def load_policy(
+    path: str, deterministic: bool = True
+) -> tuple[Callable[[np.ndarray], int], dict[str, Any]]:
+    """`(act, viewer_settings)` of an rlcore checkpoint trained on SoccerNav.
 
-    The observation shape decides the viewer's setting: (2,) target only, (4,) with the
-    nearest obstacle. Any other spaces are an error naming them.
+    The observation shape decides the viewer's setting (`viewer_settings`, kwargs of
+    `SoccerViewer`): (2,) target only, (4,) with the nearest obstacle, (2 + 2k,) with the
+    k nearest (`observed_obstacles=k`). Any other spaces are an error naming them.
     """
     agent = rlcore.load(path)
     obs_shape = agent.observation_space.shape
-    if obs_shape not in ((2,), (4,)) or agent.action_space != gym.spaces.Discrete(3):
+    if (
+        len(obs_shape) != 1
+        or obs_shape[0] < 2
+        or obs_shape[0] % 2
+        or agent.action_space != gym.spaces.Discrete(3)
+    ):
         raise ValueError(
             f"{path}: not a SoccerNav policy: observation space {agent.observation_space}, "
-            f"action space {agent.action_space} (need shape (2,) or (4,) and Discrete(3))"
+            f"action space {agent.action_space} (need shape (2 + 2k,), k >= 0, and Discrete(3))"
         )
 
     def act(obs: np.ndarray) -> int:
         return int(agent.act(obs, deterministic=deterministic))
 
-    return act, obs_shape == (4,)
+    k = (obs_shape[0] - 2) // 2
+    return act, {"obs_with_obstacles": k > 0, "observed_obstacles": max(k, 1)}
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -45,12 +55,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--stochastic", action="store_true", help="sample the policy's actions")
     args = parser.parse_args(argv)
-    act, with_obstacles = None, None
+    act, settings = None, {}
     if args.policy:
-        act, with_obstacles = load_policy(args.policy, deterministic=not args.stochastic)
-    SoccerViewer(
-        act=act, n_obstacles=args.obstacles, obs_with_obstacles=with_obstacles, seed=args.seed
-    ).run()
+        act, settings = load_policy(args.policy, deterministic=not args.stochastic)
+    SoccerViewer(act=act, n_obstacles=args.obstacles, seed=args.seed, **settings).run()
 
 
 if __name__ == "__main__":

@@ -124,6 +124,94 @@ def test_no_obstacle_4d_observation_uses_sentinel():
     np.testing.assert_allclose(core.observe()[0, 2:], [NO_OBSTACLE_DIST, 0.0], rtol=1e-6)
 
 
+def test_k_nearest_obstacles_hand_computed_sorted_and_padded():
+    """observed_obstacles=3 with two obstacles, robot at the origin facing +y: the nearer
+    (0, 1) straight ahead comes first although listed second, then (-2, 0) 90 deg to the
+    left; the missing third reads (NO_OBSTACLE_DIST, 0). A wrong sort order, a padding with
+    zeros (a phantom obstacle on the robot) or a shifted column would fail."""
+    core = make_core(
+        (0, 0, np.pi / 2), (0, 3), [(-2.0, 0.0), (0.0, 1.0)], n_obstacles=2, observed_obstacles=3
+    )
+    np.testing.assert_allclose(
+        core.observe()[0],
+        [3.0, 0.0, 1.0, 0.0, 2.0, np.pi / 2, NO_OBSTACLE_DIST, 0.0],
+        rtol=1e-6,
+        atol=1e-6,
+    )
+
+
+def test_k_nearest_default_is_the_papers_state_and_reward_uses_the_nearest():
+    """observed_obstacles=1 (default) is the 4-d nearest-obstacle state; with k=3 the first
+    pair is the same nearest obstacle and the shaped reward of a step is unchanged (its
+    proximity term must keep using the nearest obstacle, not the k-th)."""
+    obstacles = [(1.0, 0.6), (0.5, -0.25), (2.0, 1.0)]
+    one = make_core((0, 0, 0.0), (3, 0), obstacles, n_obstacles=3)
+    three = make_core((0, 0, 0.0), (3, 0), obstacles, n_obstacles=3, observed_obstacles=3)
+    assert one.observe().shape == (1, 4) and three.observe().shape == (1, 8)
+    np.testing.assert_array_equal(three.observe()[0, :4], one.observe()[0])
+    dists = three.observe()[0, 2::2]
+    assert np.all(np.diff(dists) >= 0), f"not nearest first: {dists}"
+    np.testing.assert_allclose(step(three, FORWARD)[0], step(one, FORWARD)[0])
+
+
+@settings(derandomize=True, max_examples=30, deadline=None)
+@given(st.integers(0, 5), st.integers(1, 4), st.integers(0, 2**31 - 1))
+def test_k_nearest_random_scenes_sorted_and_inside_the_space(n, k, seed):
+    """Random scenes with n obstacles observed k at a time: distances ascending, exactly
+    max(k - n, 0) padded pairs at the end, every observation inside the Box."""
+    core = SoccerNavCore(4, n_obstacles=n, obs_with_obstacles=True, observed_obstacles=k)
+    rng = np.random.default_rng(seed)
+    core.reset_envs(np.ones(4, dtype=bool), rng, None)
+    for _ in range(5):
+        obs = core.observe()
+        assert obs.shape == (4, 2 + 2 * k)
+        assert all(core.single_observation_space.contains(o) for o in obs)
+        dists = obs[:, 2::2]
+        assert np.all(np.diff(dists, axis=1) >= 0)
+        padded = dists == np.float32(NO_OBSTACLE_DIST)
+        assert np.all(padded.sum(axis=1) == max(k - n, 0)), dists
+        core.step(rng.integers(0, 3, 4), rng)
+
+
+def test_k_nearest_check_env_and_bad_values():
+    """check_env passes for the 8-d state (k = 3); k < 1 or a float is an error naming it."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = gym.make(ENV_ID, n_obstacles=(1, 2), observed_obstacles=3)
+        assert env.observation_space.shape == (8,)
+        check_env(env.unwrapped)
+        env.close()
+    for bad in (0, 2.0):
+        with pytest.raises(ValueError, match="observed_obstacles"):
+            SoccerNavCore(1, n_obstacles=1, observed_obstacles=bad)
+
+
+def test_obstacle_range_reads_far_obstacles_as_missing():
+    """obstacle_range=2: the obstacle 2.5 m away and the missing third both read (2, 0);
+    the one at 1 m is observed as is; the Box's distance bound for obstacles is 2 and
+    the reward (which sees every obstacle) is the same as without a range."""
+    scene = ((0, 0, np.pi / 2), (0, 3), [(-2.5, 0.0), (0.0, 1.0)])
+    core = make_core(*scene, n_obstacles=2, observed_obstacles=3, obstacle_range=2.0)
+    np.testing.assert_allclose(
+        core.observe()[0], [3.0, 0.0, 1.0, 0.0, 2.0, 0.0, 2.0, 0.0], atol=1e-6
+    )
+    space = core.single_observation_space
+    np.testing.assert_array_equal(space.high[2::2], [2.0, 2.0, 2.0])
+    assert space.contains(core.observe()[0])
+    plain = make_core(*scene, n_obstacles=2, observed_obstacles=3)
+    np.testing.assert_allclose(step(core, LEFT)[0], step(plain, LEFT)[0])
+    with pytest.raises(ValueError, match="obstacle_range"):
+        SoccerNavCore(1, n_obstacles=1, obstacle_range=0.0)
+
+
+def test_greedy_controller_avoids_an_obstacle_ahead_that_is_not_the_nearest():
+    """k = 2: the nearest obstacle is behind (ignored), the second is 0.4 m ahead slightly
+    left: the controller turns right; with k = 1 it only sees the one behind and heads on."""
+    obs2 = np.array([3.0, 0.0, 0.3, -3.0, 0.4, 0.1])
+    assert greedy_action(obs2) == RIGHT
+    assert greedy_action(obs2[:4]) == FORWARD
+
+
 # ---------------------------------------------------------------- motion and events
 def test_forward_and_turn_steps_follow_the_arc():
     """Forward: 0.1 m along the heading. Left/right: the exact arc of radius v / w = 0.5 m,
@@ -458,13 +546,22 @@ def test_viewer_loads_an_rlcore_checkpoint(tmp_path):
 
     agent = rlcore.REINFORCE(gym.make(ENV_ID, n_obstacles=1), seed=0, hidden=(7,))
     path = agent.save(tmp_path / "soccer_agent")
-    act, with_obstacles = load_policy(str(path))
-    assert with_obstacles is True
+    act, settings = load_policy(str(path))
+    assert settings == {"obs_with_obstacles": True, "observed_obstacles": 1}
     obs = np.array([1.0, 0.5, 2.0, -0.5], dtype=np.float32)
     assert act(obs) == int(agent.act(obs))
-    viewer = headless_viewer(act=act, obs_with_obstacles=with_obstacles)
+    viewer = headless_viewer(act=act, **settings)
     viewer.tick()
     assert len(viewer.trail) in (1, 2)  # moved one step, or restarted after a contact
+    # A k = 3 policy (8-d state) gets a viewer that observes the 3 nearest obstacles.
+    agent3 = rlcore.REINFORCE(
+        gym.make(ENV_ID, n_obstacles=1, observed_obstacles=3), seed=0, hidden=(7,)
+    )
+    act3, settings3 = load_policy(str(agent3.save(tmp_path / "soccer_agent3")))
+    assert settings3 == {"obs_with_obstacles": True, "observed_obstacles": 3}
+    viewer3 = headless_viewer(act=act3, **settings3)
+    assert viewer3.core.observe().shape == (1, 8)
+    viewer3.tick()
 
 
 def test_obstacle_count_range_is_drawn_per_episode():

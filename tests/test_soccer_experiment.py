@@ -67,6 +67,50 @@ def test_evaluate_tasks_sees_collisions_of_a_blind_policy():
     assert out["collision"] > 0.05 and out["wall"] > 0.5, out
 
 
+class _SwitchAgent:
+    """A stand-in agent whose one policy weight picks the greedy controller (1) or always
+    forward (0), so the quality of the policy lives in its state_dict."""
+
+    def __init__(self):
+        import gymnasium as gym
+        import torch
+
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,))
+        self.policy = torch.nn.Linear(1, 1, bias=False)
+        self.num_timesteps = 0
+
+    def set(self, value):
+        import torch
+
+        with torch.no_grad():
+            self.policy.weight.fill_(value)
+
+    def act(self, obs, deterministic=True):
+        if float(self.policy.weight.detach()) > 0.5:
+            return greedy_batch(obs)
+        return np.full(len(obs), FORWARD)
+
+
+def test_keep_best_restores_the_best_policy_not_the_last():
+    """KeepBest evaluates every `every` steps (not between), traces each evaluation, and
+    restore() loads the best policy (greedy, ~99%) even though the last one (always
+    forward) is much worse; without restore the agent keeps the bad last weights."""
+    agent = _SwitchAgent()
+    keep = soccer.KeepBest(every=100, n_obstacles=0, n_tasks=50, seed=1)
+    agent.set(1.0)
+    for agent.num_timesteps in (40, 100, 150):
+        keep(agent)
+    agent.set(0.0)
+    for agent.num_timesteps in (199, 200):
+        keep(agent)
+    assert [t for t, _ in keep.trace] == [100, 200], keep.trace
+    (_, good), (_, bad) = keep.trace
+    assert good > 0.9 > 0.2 > bad, keep.trace
+    assert keep.best_step == 100
+    keep.restore(agent)
+    assert float(agent.policy.weight) == 1.0
+
+
 def test_successive_targets_and_scenes_record_trails():
     """Fig. 4: the greedy controller reaches its 5 successive targets along one trail;
     Fig. 5: every start has a trail and an outcome, and a finished robot does not move."""
