@@ -370,16 +370,26 @@ def _run_task(
         if len(calls) == 1:
             start = time.perf_counter()
             try:
-                done = [(calls[0](), None, time.perf_counter() - start)]
+                metrics, error = calls[0](), None
             except Exception as exc:
-                done = [(None, exc, time.perf_counter() - start)]
-        else:
-            done = _Task(calls).run()
-        task = [d.get("run_id", "?") for d in specs_data] if len(specs_data) > 1 else None
-        return [
-            _outcome(paper, data, work, *result, pack_files, task)
-            for data, work, result in zip(specs_data, works, done, strict=True)
+                metrics, error = None, exc
+            seconds = time.perf_counter() - start
+            return [_outcome(paper, specs_data[0], works[0], metrics, error, seconds, pack_files)]
+        task = [d.get("run_id", "?") for d in specs_data]
+        outcomes = [
+            {"run_id": run_id, "ok": False, "error": "the run ended without an outcome"}
+            for run_id in task
         ]
+
+        def finish(i: int, metrics: Any, error: BaseException | None, seconds: float) -> None:
+            # In run i's thread as it ends: its result.json is written at once, not when
+            # the whole task is done (an interrupted task keeps its finished runs).
+            outcomes[i] = _outcome(
+                paper, specs_data[i], works[i], metrics, error, seconds, pack_files, task
+            )
+
+        _Task(calls, on_finish=finish).run()
+        return outcomes
 
 
 def _member_call(paper: str, spec_data: dict[str, Any], work: Path) -> Callable[[], dict]:
@@ -509,6 +519,7 @@ class _MemberState:
     trainer: Callable[[list], Iterator] | None = None
     reply: tuple[Any, BaseException | None] | None = None
     clock: float = 0.0  # seconds this run used: its own turns plus its share of training
+    turn_start: float = 0.0
     done: bool = False
 
 
@@ -525,8 +536,13 @@ class _Task:
     group reaches each of its runs.
     """
 
-    def __init__(self, calls: Sequence[Callable[[], Any]]) -> None:
+    def __init__(
+        self,
+        calls: Sequence[Callable[[], Any]],
+        on_finish: Callable[[int, Any, BaseException | None, float], None] | None = None,
+    ) -> None:
         self.calls = list(calls)
+        self.on_finish = on_finish  # (index, result, error, seconds), in the run's thread
         self.states = [_MemberState(i) for i in range(len(self.calls))]
         self.results: list[Any] = [None] * len(self.calls)
         self.errors: list[BaseException | None] = [None] * len(self.calls)
@@ -567,23 +583,30 @@ class _Task:
 
     def _turn(self, state: _MemberState) -> None:
         """Hand the baton to this run's thread; take it back when it parks or finishes."""
-        start = time.perf_counter()
+        state.turn_start = time.perf_counter()
         state.turn.release()
         index = self._yielded.get()
         if index != state.index:
             raise RuntimeError(f"population task: run {index} moved out of turn")
-        state.clock += time.perf_counter() - start
+        if not state.done:
+            state.clock += time.perf_counter() - state.turn_start
 
     def _body(self, state: _MemberState) -> None:
         _member.task, _member.state = self, state
         state.turn.acquire()
+        i = state.index
         try:
-            self.results[state.index] = self.calls[state.index]()
+            self.results[i] = self.calls[i]()
         except BaseException as exc:
-            self.errors[state.index] = exc
+            self.errors[i] = exc
         finally:
-            state.done = True
-            self._yielded.put(state.index)
+            state.clock += time.perf_counter() - state.turn_start
+            try:
+                if self.on_finish is not None:
+                    self.on_finish(i, self.results[i], self.errors[i], state.clock)
+            finally:
+                state.done = True
+                self._yielded.put(i)
 
     def park(self, state: _MemberState, request: Any, trainer: Callable) -> Any:
         state.request, state.trainer = request, trainer

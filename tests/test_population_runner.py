@@ -189,6 +189,32 @@ def test_calls_that_differ_or_do_not_batch_train_one_after_the_other(monkeypatch
         assert _close(result, single) == 0.0, "trained alone: bit for bit"
 
 
+def test_a_run_is_finished_before_the_next_unbatched_one_trains():
+    """Bug caught: a task writing its runs' results only when all are done (an image
+    variant's three runs, trained one after the other, lost together when interrupted)."""
+    dueling = dict(DQN_CFG, dueling=True)
+    events: list[tuple[str, int]] = []
+
+    def note(i: int):
+        def callback(agent) -> None:
+            if not events or events[-1] != ("train", i):
+                events.append(("train", i))
+
+        return callback
+
+    calls = [_trained(_spec(i, config=dueling, budget=150), callback=note(i)) for i in range(3)]
+    worker = threading.Thread(
+        target=lambda: runner._Task(
+            calls, on_finish=lambda i, *_: events.append(("finish", i))
+        ).run(),
+        daemon=True,
+    )
+    worker.start()
+    worker.join(120)
+    assert not worker.is_alive()
+    assert events == [(what, i) for i in range(3) for what in ("train", "finish")]
+
+
 def test_plan_tasks_groups_seed_mates_and_splits_for_the_workers():
     """Bug caught: runs of different variants (or of REINFORCE, or budget 0) grouped; a
     finished run trained again; one population per variant leaving a core idle."""
