@@ -25,13 +25,14 @@ CELLS: list[tuple[str, str]] = [
         """# rlcore quickstart: TD3 on Pendulum-v1
 
 This notebook trains TD3 on Gymnasium's `Pendulum-v1`, plots the learning curve, evaluates
-the greedy policy, and saves and reloads the agent. With the settings below (10,000
+the greedy policy, saves and reloads the agent, and then trains 8 seeds at once as a
+`rlcore.Population` and plots their IQM curve with its bootstrap band. With the settings below (10,000
 environment steps, [64, 64] networks, 1,000 random warm-up steps) it takes about 30 s on one
 CPU thread and the evaluation return lands around -150 to -400 (a random policy scores about
 -1,200; a good swing-up about -150).
 
 `STEPS` can be lowered through the environment variable `RLCORE_NOTEBOOK_STEPS`; the test
-suite does that to run every cell in a few seconds.""",
+suite does that (1,200 steps) to run every cell in a few seconds.""",
     ),
     (
         "code",
@@ -148,6 +149,59 @@ result_loaded = rlcore.evaluate(loaded, gym.make("Pendulum-v1"), n_episodes=N_EV
 same_returns = np.array_equal(result.returns, result_loaded.returns)
 print("same actions:", same_actions, "| same evaluation returns:", same_returns)
 print("Q1(s, mu(s)) of the first probe states:", loaded.q_values(probe[:3], loaded.act(probe[:3])))""",
+    ),
+    (
+        "markdown",
+        """## Eight seeds at once: a Population
+
+One seed says little about an algorithm. `rlcore.Population` trains N independent agents
+of one algorithm and config, one per seed, in one process: each member has its own env,
+replay buffer, networks, optimiser, noise and random streams (member i follows the single
+agent with seed i up to float rounding), but the members' networks are stacked, so one
+batched matmul acts and updates for all of them. On one CPU thread, 8 TD3 seeds of this
+size train in about 3.3x the time of one, not 8x (docs/benchmarks.md, "Populations").""",
+    ),
+    (
+        "code",
+        """population = rlcore.Population(
+    "TD3",
+    "Pendulum-v1",
+    seeds=range(8),
+    learning_starts=min(1_000, STEPS // 2),
+    actor_hidden=(64, 64),
+    critic_hidden=(64, 64),
+)
+population.learn(STEPS, progress_bar=True)""",
+    ),
+    (
+        "markdown",
+        """Across seeds, report the interquartile mean (IQM: the mean of the middle 50%, robust to
+one lucky or failed seed) with a percentile-bootstrap 95% band, as Agarwal et al. 2021
+recommend (`rlcore.stats`). Pendulum's episodes all last 200 steps, so the members'
+episode returns line up; each member's `population[i]` is an ordinary TD3 agent
+(`evaluate`, `save`, ...).""",
+    ),
+    (
+        "code",
+        """from rlcore.stats import aggregate_curves, bootstrap_ci, iqm
+
+curves = np.array([[e["return"] for e in member.episodes] for member in population])
+band = aggregate_curves(curves, statistic="iqm", seed=0)
+at_step = 200 * np.arange(1, curves.shape[1] + 1)
+
+fig, ax = plt.subplots(figsize=(6.5, 3.5))
+ax.plot(at_step, curves.T, color="grey", lw=0.7, alpha=0.4)
+ax.plot(at_step, band.center, color="C0", label=f"IQM over {len(population)} seeds")
+ax.fill_between(at_step, band.low, band.high, color="C0", alpha=0.3, label="95% bootstrap band")
+ax.set(xlabel="environment steps", ylabel="training episode return", title="TD3 x 8 seeds")
+ax.legend(loc="lower right")
+
+final = np.array(
+    [rlcore.evaluate(m, gym.make("Pendulum-v1"), n_episodes=N_EVAL, seed=100).mean for m in population]
+)
+low, high = bootstrap_ci(final, iqm, seed=0)
+print("evaluation return per seed:", np.round(final, 1))
+print(f"IQM {iqm(final):.1f}, 95% CI [{low:.1f}, {high:.1f}]")""",
     ),
 ]
 

@@ -1,8 +1,9 @@
 """docs/quickstart.ipynb: its code cells run in order and do what its prose says.
 
-The cells are executed in one namespace without Jupyter, with the training budget cut to
-RLCORE_NOTEBOOK_STEPS steps so the test takes seconds; the assertions then check the
-namespace the notebook left behind.
+The cells are executed once, in one namespace without Jupyter, with the training budget
+cut to RLCORE_NOTEBOOK_STEPS = STEPS steps (the single TD3 and each of the population's 8
+members) so the test takes seconds; the assertions then check the namespace the notebook
+left behind.
 """
 
 import importlib.util
@@ -46,23 +47,25 @@ def test_notebook_matches_its_generator():
     assert _code_cells(_notebook()) == expected, "rerun: python docs/build_quickstart.py"
 
 
-@pytest.fixture
-def executed(monkeypatch, tmp_path):
-    """The namespace left by running every code cell in order."""
+@pytest.fixture(scope="module")
+def executed(tmp_path_factory):
+    """The namespace left by running every code cell in order (once for this module: the
+    cells train one TD3 and a population of 8 for STEPS steps each)."""
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    monkeypatch.setenv("RLCORE_NOTEBOOK_STEPS", str(STEPS))
-    monkeypatch.chdir(tmp_path)
     namespace: dict = {"__name__": "__main__"}
     figures = 0
-    for i, source in enumerate(_code_cells(_notebook())):
-        try:
-            exec(compile(source, f"quickstart.ipynb code cell {i}", "exec"), namespace)
-        except Exception as err:
-            raise AssertionError(f"code cell {i} failed: {err!r}\n{source}") from err
-        figures += len(plt.get_fignums())
-        plt.close("all")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("RLCORE_NOTEBOOK_STEPS", str(STEPS))
+        mp.chdir(tmp_path_factory.mktemp("notebook"))
+        for i, source in enumerate(_code_cells(_notebook())):
+            try:
+                exec(compile(source, f"quickstart.ipynb code cell {i}", "exec"), namespace)
+            except Exception as err:
+                raise AssertionError(f"code cell {i} failed: {err!r}\n{source}") from err
+            figures += len(plt.get_fignums())
+            plt.close("all")
     namespace["_figures"] = figures
     return namespace
 
@@ -90,3 +93,18 @@ def test_notebook_runs_and_loaded_agent_acts_identically(executed):
     assert loaded.history == agent.history and len(agent.history) == STEPS // 1000
     assert len(agent.episodes) == STEPS // 200, "one episode row per 200 Pendulum steps"
     assert ns["_figures"] >= 1, "the learning-curve cell drew no figure"
+
+
+def test_the_population_cells_train_eight_seeds_and_draw_the_iqm_band(executed):
+    """Bug caught: the population example trains fewer seeds or steps than it says, its
+    members are copies of one run, or the IQM band is not a band around the IQM."""
+    ns = executed
+    population, band, curves = ns["population"], ns["band"], ns["curves"]
+    assert len(population) == 8 and population.batched
+    assert sorted(population.seeds) == list(range(8))
+    assert all(m.num_timesteps == STEPS for m in population)
+    assert curves.shape == (8, STEPS // 200), "one return per 200-step episode per seed"
+    assert len({tuple(c) for c in curves}) == 8, "every seed its own trajectory"
+    assert band.center.shape == band.low.shape == band.high.shape == (STEPS // 200,)
+    assert np.all(band.low <= band.center + 1e-9) and np.all(band.center <= band.high + 1e-9)
+    assert ns["final"].shape == (8,) and ns["low"] <= ns["high"]
