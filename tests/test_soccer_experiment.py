@@ -108,7 +108,7 @@ def test_keep_best_restores_the_best_policy_not_the_last():
     assert good > 0.9 > 0.2 > bad, keep.trace
     assert keep.best_step == 100
     keep.restore(agent)
-    assert float(agent.policy.weight) == 1.0
+    assert float(agent.policy.weight.detach()) == 1.0
 
 
 def test_successive_targets_and_scenes_record_trails():
