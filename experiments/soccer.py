@@ -82,6 +82,9 @@ DDQN = dict(
     train_freq=4,
     target_update_interval=2_000,
 )
+# Ours: with obstacles, Double DQN at lr 1e-3 and a target copy every 2,000 steps lost
+# training success as it trained (probes); lr 3e-4 and every 10,000 held it.
+DDQN_STEADY = dict(DDQN, learning_rate=3e-4, target_update_interval=10_000)
 CURRICULUM = {"n_obstacles": [1, 2]}
 FINETUNE = {"n_obstacles": [3, 5]}
 # Ours (issue 12's targets): a stronger heading term without obstacles (the 2-d policies
@@ -123,10 +126,23 @@ VARIANTS: dict[str, Variant] = {
         keep_best=10,
     ),
     "ddqn-obstacles-long": _variant(
-        "Double DQN 4-64-64-3, 300k steps, best of 10 (ours), obstacles",
+        "Double DQN 4-64-64-3, lr 3e-4, target every 10k, 300k, best of 10 (ours), obstacles",
         "DQN",
-        DDQN,
+        DDQN_STEADY,
         CURRICULUM,
+        300_000,
+        30_000,
+        "obstacles",
+        4,
+        finetune=2 / 3,
+        keep_best=10,
+    ),
+    "ddqn-nearest3": _variant(
+        "Double DQN 8-64-64-3, 3 nearest obstacles, lr 3e-4, target every 10k, 300k, "
+        "best of 10 (ours), obstacles",
+        "DQN",
+        DDQN_STEADY,
+        {**CURRICULUM, **NEAREST3},
         300_000,
         30_000,
         "obstacles",
