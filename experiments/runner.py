@@ -488,7 +488,9 @@ def plan_tasks(todo: Sequence[RunSpec], workers: int, population: bool) -> list[
     """The tasks the backends execute, in `todo`'s order: with `population`, the runs of
     one variant that differ only in seed form one task (at its first run's place), split in
     halves while there are fewer tasks than workers (two populations of 4 on two cores beat
-    one of 8); every other run, and every run without `population`, is a task of its own."""
+    one of 8) and both halves keep at least 2 runs (a member's numbers are the same in any
+    population of 2 or more, not alone, so the worker count does not change a result);
+    every other run, and every run without `population`, is a task of its own."""
     tasks: list[list[RunSpec]] = []
     by_key: dict[str, list[RunSpec]] = {}
     for spec in todo:
@@ -502,7 +504,7 @@ def plan_tasks(todo: Sequence[RunSpec], workers: int, population: bool) -> list[
             tasks.append(by_key[key])
     while 0 < len(tasks) < workers:
         big = max(range(len(tasks)), key=lambda i: len(tasks[i]))
-        if len(tasks[big]) < 2:
+        if len(tasks[big]) < 4:
             break
         half = (len(tasks[big]) + 1) // 2
         tasks[big : big + 1] = [tasks[big][:half], tasks[big][half:]]

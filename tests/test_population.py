@@ -229,3 +229,14 @@ def test_population_refuses_what_it_cannot_do():
     b = TD3("Pendulum-v1", seed=1, **{**SMALL, "batch_size": 16})
     with pytest.raises(ValueError, match="one algorithm and config"):
         Population.from_members([a, b])
+
+
+def test_a_members_numbers_do_not_depend_on_the_population_size():
+    """Bug caught: a member's result that changes with how many others train beside it
+    (the runner splits a variant's seeds by the worker count: its results must not)."""
+    env_id, cfg, steps = CASES[TD3]
+    pair = Population(TD3, env_id, [0, 1], **cfg).learn(steps)
+    five = Population(TD3, env_id, [0, 1, 6, 7, 8], **cfg).learn(steps)
+    assert pair[0].num_updates > 0
+    for a, b in ((pair[0], five[0]), (pair[1], five[1])):
+        _assert_same(a, b)

@@ -216,8 +216,9 @@ def test_a_run_is_finished_before_the_next_unbatched_one_trains():
 
 
 def test_plan_tasks_groups_seed_mates_and_splits_for_the_workers():
-    """Bug caught: runs of different variants (or of REINFORCE, or budget 0) grouped; a
-    finished run trained again; one population per variant leaving a core idle."""
+    """Bug caught: runs of different variants (or of REINFORCE, or budget 0) grouped; one
+    population per variant leaving a core idle; a split leaving a run alone (its result
+    would then depend on the worker count)."""
     a = [_spec(s, params={"variant": "a"}) for s in range(4)]
     b = [_spec(s, config=dict(DQN_CFG, batch_size=8), params={"variant": "b"}) for s in range(2)]
     rf = [_spec(s, "REINFORCE", params={"variant": "r"}) for s in range(2)]
@@ -236,8 +237,11 @@ def test_plan_tasks_groups_seed_mates_and_splits_for_the_workers():
         ["v-s0z"],
         ["v-s1z"],
     ]
-    assert ids(plan_tasks(a[1:], 2, population=True)) == [["v-s1a", "v-s2a"], ["v-s3a"]]
-    assert ids(plan_tasks(a, 4, population=True)) == [["v-s0a"], ["v-s1a"], ["v-s2a"], ["v-s3a"]]
+    assert ids(plan_tasks(a, 2, population=True)) == [["v-s0a", "v-s1a"], ["v-s2a", "v-s3a"]]
+    assert ids(plan_tasks(a, 8, population=True)) == ids(plan_tasks(a, 2, population=True))
+    assert ids(plan_tasks(a[1:], 2, population=True)) == [["v-s1a", "v-s2a", "v-s3a"]], (
+        "a split must not leave a run alone: its numbers would then depend on --workers"
+    )
     assert all(len(t) == 1 for t in plan_tasks(todo, 1, population=False))
     assert plan_tasks([], 2, population=True) == [], "everything resumed: nothing to do"
 
