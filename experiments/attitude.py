@@ -31,7 +31,6 @@ RLCORE_ATTITUDE_EVAL=M evaluates M initial angles instead of 100 (with N: a tiny
 
 from __future__ import annotations
 
-import copy
 import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -383,10 +382,15 @@ class KeepBest:
         if every < 1:
             raise ValueError(f"KeepBest: every must be >= 1 episode, got {every}")
         self.env_kwargs, self.every, self.angles = dict(env_kwargs), int(every), angles
-        self.trace: list[tuple[int, float]] = []
-        self.best_episode: int | None = None
-        self._best_error = np.inf
-        self._best_actor: dict[str, Any] | None = None
+        self._best = common.BestSnapshot(maximize=False, later_ties=False)
+
+    @property
+    def trace(self) -> list[tuple[int, float]]:
+        return self._best.trace
+
+    @property
+    def best_episode(self) -> int | None:
+        return self._best.best_at
 
     def __call__(self, agent: Any) -> None:
         episode = len(agent.episodes)
@@ -394,16 +398,11 @@ class KeepBest:
             return
 
         theta = closed_loop(_actor_policy(agent), self.angles, self.env_kwargs)["theta_deg"]
-        error = float(np.mean(steady_state_error(theta)))
-        self.trace.append((episode, error))
-        if error < self._best_error:
-            self._best_error, self.best_episode = error, episode
-            self._best_actor = copy.deepcopy(agent.actor.state_dict())
+        self._best.offer(episode, float(np.mean(steady_state_error(theta))), agent.actor)
 
     def restore(self, agent: Any) -> None:
         """Load the best actor into `agent` (nothing to do if none was evaluated)."""
-        if self._best_actor is not None:
-            agent.actor.load_state_dict(self._best_actor)
+        self._best.restore(agent.actor)
 
 
 # --------------------------------------------------------------------------- runs

@@ -322,11 +322,16 @@ class KeepBest:
             raise ValueError(f"KeepBest: every must be >= 1 step, got {every}")
         self.every, self.n_obstacles, self.n_tasks, self.seed = every, n_obstacles, n_tasks, seed
         self.env_kwargs = dict(env_kwargs or {})
-        self.trace: list[tuple[int, float]] = []
-        self.best_step: int | None = None
-        self._best = -1.0
-        self._state: dict[str, Any] | None = None
+        self._best = common.BestSnapshot(maximize=True, later_ties=True)
         self._next = every
+
+    @property
+    def trace(self) -> list[tuple[int, float]]:
+        return self._best.trace
+
+    @property
+    def best_step(self) -> int | None:
+        return self._best.best_at
 
     def __call__(self, agent: Any) -> None:
         if agent.num_timesteps < self._next:
@@ -336,8 +341,6 @@ class KeepBest:
 
     def evaluate(self, agent: Any) -> float:
         """Measure the agent's greedy success now and keep its policy if it is the best."""
-        import copy
-
         with_obstacles = agent.observation_space.shape != (2,)
         success = evaluate_tasks(
             lambda o: agent.act(o, deterministic=True),
@@ -347,16 +350,12 @@ class KeepBest:
             seed=self.seed,
             env_kwargs=self.env_kwargs,
         )["success"]
-        self.trace.append((int(agent.num_timesteps), success))
-        if success >= self._best:
-            self._best, self.best_step = success, int(agent.num_timesteps)
-            self._state = copy.deepcopy(agent.policy.state_dict())
+        self._best.offer(agent.num_timesteps, success, agent.policy)
         return success
 
     def restore(self, agent: Any) -> None:
         """Load the best policy net into `agent` (nothing to do if none was evaluated)."""
-        if self._state is not None:
-            agent.policy.load_state_dict(self._state)
+        self._best.restore(agent.policy)
 
 
 def greedy_batch(obs: np.ndarray) -> np.ndarray:
