@@ -404,26 +404,59 @@ def build_engine(members: list[Agent]):
     return BatchedActorCritic(members) if isinstance(members[0], DDPG) else BatchedDQN(members)
 
 
-def _mlp_forward(stacked: _Stacked, fns, x: torch.Tensor, inputs: list | None) -> torch.Tensor:
+# Batched matmuls (N, m, k) @ (N, k, n) with k = 1 (an outer product) or n = 1 (matrix
+# times vector: a critic's output layer and its gradients) run 3-10x slower in MKL's batched
+# gemm than the same arithmetic done elementwise. With `exact` (a population of one) they
+# keep the single agent's kernels, so that its numbers match the single agent's bit for bit.
+
+
+def _bmm(a: torch.Tensor, b: torch.Tensor, exact: bool) -> torch.Tensor:
+    """a @ b for a (N, m, k) and b (N, k, n)."""
+    if not exact:
+        if a.shape[2] == 1:
+            return a * b
+        if b.shape[2] == 1:
+            return torch.sum(a * b.transpose(1, 2), 2, keepdim=True)
+    return torch.bmm(a, b)
+
+
+def _bmm_into(out: torch.Tensor, a: torch.Tensor, b: torch.Tensor, exact: bool) -> None:
+    """out <- a @ b (as _bmm)."""
+    if exact or (a.shape[2] != 1 and b.shape[2] != 1):
+        torch.bmm(a, b, out=out)
+    else:
+        out.copy_(_bmm(a, b, exact))
+
+
+def _baddbmm(bias: torch.Tensor, x: torch.Tensor, weight: torch.Tensor, exact: bool):
+    """bias + x @ weight (as _bmm)."""
+    if exact or weight.shape[2] != 1:
+        return torch.baddbmm(bias, x, weight)
+    return _bmm(x, weight, exact).add_(bias)
+
+
+def _mlp_forward(
+    stacked: _Stacked, fns, x: torch.Tensor, inputs: list | None, exact: bool
+) -> torch.Tensor:
     """An MLP (rlcore.nn.MLP's plan) for every member: x (N, B, in) -> (N, B, out); `fns`
     is the activation after each layer (None: none); keeps each layer's input if asked."""
     for (weight_t, bias), fn in zip(stacked.linear, fns, strict=True):
         if inputs is not None:
             inputs.append(x)
-        x = torch.baddbmm(bias, x, weight_t)
+        x = _baddbmm(bias, x, weight_t, exact)
         if fn is not None:
             x = _IN_PLACE[fn](x)
     return x
 
 
-def _mlp_backward(stacked: _Stacked, fns, inputs, grad: torch.Tensor) -> None:
+def _mlp_backward(stacked: _Stacked, fns, inputs, grad: torch.Tensor, exact: bool) -> None:
     """MLP.backward_cached for every member: writes the .grad of `stacked`'s members."""
     params, out = stacked.params, stacked.merged_grads_stacked
     for k in range(len(fns) - 1, -1, -1):
-        torch.bmm(grad.transpose(1, 2), inputs[k], out=out[2 * k])
+        _bmm_into(out[2 * k], grad.transpose(1, 2), inputs[k], exact)
         torch.sum(grad, 1, out=out[2 * k + 1])
         if k > 0:
-            grad = _activation_backward(torch.bmm(grad, params[2 * k]), inputs[k], fns[k - 1])
+            grad = _activation_backward(_bmm(grad, params[2 * k], exact), inputs[k], fns[k - 1])
     stacked.write_merged_grads()
 
 
@@ -442,6 +475,7 @@ class _BatchedEngine:
         # One member acts with its own network: bit for bit the single agent's actions (a
         # batched matmul over one row of observations rounds differently from mm).
         self.batched_acting = self.n > 1
+        self.exact = self.n == 1  # the single agent's kernels throughout (see _bmm)
         ring = first.buffer.storage
         self.capacity = ring.shape[0]
         self.replay = torch.zeros((self.n, *ring.shape), device=self.device)
@@ -530,7 +564,7 @@ class BatchedDQN(_BatchedEngine):
     def policy_outputs(self, obs: list[np.ndarray]) -> np.ndarray:
         """argmax_a Q(s, a) for each member's observations: (N, num_envs)."""
         return (
-            _mlp_forward(self.q, self.fns, self._obs_batch(obs), None).argmax(dim=2).cpu().numpy()
+            _mlp_forward(self.q, self.fns, self._obs_batch(obs), None, self.exact).argmax(dim=2).cpu().numpy()
         )
 
     @torch.no_grad()
@@ -543,9 +577,9 @@ class BatchedDQN(_BatchedEngine):
             actions = actions.long()
             online_in = torch.cat([obs, next_obs], dim=1) if cfg.double else obs
             inputs: list[torch.Tensor] = []
-            q_online = _mlp_forward(self.q, self.fns, online_in, inputs)
+            q_online = _mlp_forward(self.q, self.fns, online_in, inputs, self.exact)
             q_all = q_online[:, :b]
-            q_next_target = _mlp_forward(self.q_target, self.fns, next_obs, None)
+            q_next_target = _mlp_forward(self.q_target, self.fns, next_obs, None, self.exact)
             if cfg.double:
                 best = q_online[:, b:].argmax(dim=2, keepdim=True)
                 q_next = q_next_target.gather(2, best).squeeze(2)
@@ -560,7 +594,7 @@ class BatchedDQN(_BatchedEngine):
             else:
                 grad_q = error * self._factor
             grad_all = torch.zeros_like(q_all).scatter_(2, actions, grad_q[..., None])
-            _mlp_backward(self.q, self.fns, [x[:, :b] for x in inputs], grad_all)
+            _mlp_backward(self.q, self.fns, [x[:, :b] for x in inputs], grad_all, self.exact)
             self.metrics["loss"].add(error)
             self._clip_and_step(self.q, [m.optimizer for m in self.members])
             for m in self.members:
@@ -611,7 +645,7 @@ class BatchedActorCritic(_BatchedEngine):
 
     def _actor_forward(self, stacked: _Stacked, x, inputs: list | None) -> torch.Tensor:
         """tanh(MLP(x)) for every member, x (N, B, obs_dim); keeps layer inputs if asked."""
-        return torch.tanh(_mlp_forward(stacked, self.actor_fns, x, inputs))
+        return torch.tanh(_mlp_forward(stacked, self.actor_fns, x, inputs, self.exact))
 
     # --- the critic over members x critics ------------------------------------------------------
 
@@ -630,11 +664,11 @@ class BatchedActorCritic(_BatchedEngine):
         for weight, bias in layers[:-1]:
             if inputs is not None:
                 inputs.append(x)
-            x = act(torch.baddbmm(bias, x, weight))
+            x = act(_baddbmm(bias, x, weight, self.exact))
         if inputs is not None:
             inputs.append(x)
         weight, bias = layers[-1]
-        return torch.baddbmm(bias, x, weight).view(n, c, -1)
+        return _baddbmm(bias, x, weight, self.exact).view(n, c, -1)
 
     def _critic_backward(self, layers, inputs, grad_q: torch.Tensor) -> None:
         """EnsembleCritic.backward_cached for every member: writes the critics' .grad."""
@@ -643,11 +677,11 @@ class BatchedActorCritic(_BatchedEngine):
         grad = grad_q.reshape(n * c, -1, 1)
         for i in range(len(layers) - 1, -1, -1):
             weight, _ = layers[i]
-            torch.bmm(inputs[i].transpose(1, 2), grad, out=out[2 * i])
+            _bmm_into(out[2 * i], inputs[i].transpose(1, 2), grad, self.exact)
             torch.sum(grad, 1, keepdim=True, out=out[2 * i + 1])
             if i > 0:
                 grad = _activation_backward(
-                    torch.bmm(grad, weight.transpose(1, 2)), inputs[i], self.critic_fn
+                    _bmm(grad, weight.transpose(1, 2), self.exact), inputs[i], self.critic_fn
                 )
         self.critic.write_merged_grads()
 
@@ -658,20 +692,21 @@ class BatchedActorCritic(_BatchedEngine):
         inputs = []
         for weight, bias, _ in layers[:-1]:
             inputs.append(x)
-            x = _IN_PLACE[fn](torch.baddbmm(bias, x, weight))
+            x = _IN_PLACE[fn](_baddbmm(bias, x, weight, self.exact))
         inputs.append(x)
         weight, bias, _ = layers[-1]
-        q1 = torch.baddbmm(bias, x, weight).squeeze(-1)
+        q1 = _baddbmm(bias, x, weight, self.exact).squeeze(-1)
         grad = self._grad_q1
         for i in range(len(layers) - 1, -1, -1):
-            grad = torch.bmm(grad, layers[i][2])
+            grad = _bmm(grad, layers[i][2], self.exact)
             if i > 0:
                 grad = _activation_backward(grad, inputs[i], fn)
         return q1, grad[:, :, obs.shape[2] :]
 
     def _actor_backward(self, inputs, y, grad_y) -> None:
         """Actor.backward_cached for every member: writes the actors' .grad."""
-        _mlp_backward(self.actor, self.actor_fns, inputs, torch.ops.aten.tanh_backward(grad_y, y))
+        grad = torch.ops.aten.tanh_backward(grad_y, y)
+        _mlp_backward(self.actor, self.actor_fns, inputs, grad, self.exact)
 
     # --- the update -----------------------------------------------------------------------------
 
