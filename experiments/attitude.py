@@ -143,7 +143,7 @@ SELECT_SEED = 7
 SENS_INERTIA = (0.5, 1.0, 2.0, 5.0)
 SENS_TORQUE = (0.5, 1.0, 2.0)
 SENS_EPISODES = 150  # reduced (Table I: 900) to fit the 30-minute default; see docs/attitude.md
-SENS_SEEDS = 2
+SENS_SEEDS = DEFAULT_SEEDS  # 2 before seed populations (issue 14) made room for 5
 SENS_PREFIX = "sens-"
 
 
