@@ -1,7 +1,7 @@
 """Population throughput: N seeds trained together (rlcore.Population) vs single-seed runs.
 
 Run: `python -m benchmarks.population [--quick] [--repeats N] [--sizes 1,2,4,8,16]
-[--sb3] [--out benchmarks/results]`.
+[--sb3] [--no-deep] [--no-dqn] [--out benchmarks/results]`.
 
 Kept apart from benchmarks/speed.py (rlcore vs SB3, one seed): here every number is a
 ratio to a single-seed rlcore run made just before it: per repeat and population size, a
@@ -50,6 +50,15 @@ TD3_SETTINGS = dict(
     action_noise=0.1,
     device="cpu",
 )
+# The attitude paper's Table I networks (experiments/attitude.py, PAPER_CONFIG) on the same
+# Pendulum case: deeper and wider layers, where an update is closer to its FLOP floor.
+DEEP_SETTINGS = dict(
+    TD3_SETTINGS,
+    actor_hidden=(64, 64, 64, 64),
+    critic_hidden=(64, 128, 128, 64, 64),
+    max_grad_norm=1.0,
+)
+DEEP_MEMBERS = 5  # the attitude default's seeds per variant
 # benchmarks.speed's Double DQN CartPole case: SB3 2.x DQN defaults (epsilon over 10% of
 # a 6000-step run).
 DQN_SETTINGS = sb3_dqn_settings(6000)
@@ -111,6 +120,34 @@ def td3_case(sizes, repeats: int, window: int, start: int) -> dict:
             for n, row in rows.items()
         },
         "memory_per_member": memory,
+    }
+
+
+def deep_case(n: int, repeats: int, window: int, start: int) -> dict:
+    """TD3 with DEEP_SETTINGS: N members against single-seed runs, as td3_case."""
+    throughput, walls = [], []
+    for r in range(repeats):
+        agent = TD3(gym.make("Pendulum-v1"), seed=100 * r, **DEEP_SETTINGS)
+        single = _timed_rate(agent, agent, start, window)
+        del agent
+        population = Population(
+            TD3, "Pendulum-v1", [100 * r + k for k in range(n)], **DEEP_SETTINGS
+        )
+        rate = _timed_rate(population, population[0], start, window)
+        throughput.append(n * rate / single)
+        walls.append(single / rate)
+        print(
+            f"repeat {r}: TD3 deep nets single {single:.1f} steps/s, N={n} {rate:.1f} per "
+            f"member, throughput x{throughput[-1]:.2f}",
+            flush=True,
+        )
+        del population
+    return {
+        "case": f"TD3 Pendulum-v1, actor [64]x4, critic [64, 128, 128, 64, 64], batch 64, {n} seeds",
+        "throughput": throughput,
+        "wall": walls,
+        "throughput_median": statistics.median(throughput),
+        "wall_median": statistics.median(walls),
     }
 
 
@@ -187,6 +224,13 @@ def markdown(results: dict, command: str) -> str:
         lines.append(f"SB3 TD3, same case, one seed: {sb3:.1f} steps/s; per seed-step:")
         for n, row in td3["sizes"].items():
             lines.append(f"- N={n}: {n * row['rate_median'] / sb3:.2f}x SB3")
+    if "deep" in results:
+        d = results["deep"]
+        lines += [
+            "",
+            f"{d['case']}: throughput {d['throughput_median']:.2f}x of sequential runs, wall "
+            f"{d['wall_median']:.2f}x of one run.",
+        ]
     if "dqn" in results:
         d = results["dqn"]
         lines += [
@@ -205,11 +249,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sizes", default="1,2,4,8,16", help="population sizes")
     parser.add_argument("--sb3", action="store_true", help="also time SB3's TD3 once")
     parser.add_argument("--no-dqn", action="store_true", help="skip the Double DQN case")
+    parser.add_argument("--no-deep", action="store_true", help="skip the deep-network case")
     parser.add_argument("--out", default="benchmarks/results")
     args = parser.parse_args(argv)
     repeats = args.repeats or (1 if args.quick else 3)
     sizes = [int(s) for s in args.sizes.split(",")]
-    window, start = (200, 1100) if args.quick else (300, 1100)
+    window, start = (200, 1100) if args.quick else (1000, 1100)
     results = {
         "machine": {
             "platform": platform.platform(),
@@ -222,6 +267,8 @@ def main(argv: list[str] | None = None) -> None:
         "start": start,
         "td3": td3_case(sizes, repeats, window, start),
     }
+    if not args.no_deep:
+        results["deep"] = deep_case(DEEP_MEMBERS, repeats, window, start)
     if not args.no_dqn:
         results["dqn_window"] = 2000 if args.quick else 3000
         results["dqn"] = dqn_case(8, repeats, results["dqn_window"], 1000)
