@@ -50,7 +50,9 @@ from experiments.runner import ReportContext, RunResult, RunSpec
 NAME = "soccer"
 TITLE = "REINFORCE soccer-robot navigation and obstacle avoidance (PAPERS.md section 2)"
 PAPER_BUDGET = "LR 0.02: ~30 min, LR 0.01: ~50 min of training (no steps or episodes given)"
-DEFAULT_SEEDS = 5
+# 10 seeds per trained variant (5 before seed populations, issue 14: a Double DQN variant's
+# seeds now train as one rlcore.Population, which made room within the 30 minutes).
+DEFAULT_SEEDS = 10
 
 ENV_ID = "rlcore/SoccerNav-v0"
 BLOCK = 100  # tasks per point of the success curve (the paper's "every 100 tasks")

@@ -156,11 +156,13 @@ def test_tiny_run_writes_report_and_figures(tmp_path, monkeypatch):
 
 
 def test_default_budgets_and_seeds(monkeypatch):
-    """5 seeds per configuration by default; obstacle variants train with 1-2 obstacles."""
+    """DEFAULT_SEEDS (10) seeds per trained configuration, the greedy references once;
+    obstacle variants train with 1-2 obstacles."""
     monkeypatch.delenv("RLCORE_SOCCER_BUDGET", raising=False)
     specs = soccer.runs(quick=False, seeds=soccer.DEFAULT_SEEDS)
     trained = [k for k, v in soccer.VARIANTS.items() if v.trains]
-    assert len(specs) == 5 * len(trained) + (len(soccer.VARIANTS) - len(trained))
+    assert soccer.DEFAULT_SEEDS == 10
+    assert len(specs) == 10 * len(trained) + (len(soccer.VARIANTS) - len(trained))
     for s in specs:
         if s.params["task"] == "reference":
             continue
