@@ -564,7 +564,10 @@ class BatchedDQN(_BatchedEngine):
     def policy_outputs(self, obs: list[np.ndarray]) -> np.ndarray:
         """argmax_a Q(s, a) for each member's observations: (N, num_envs)."""
         return (
-            _mlp_forward(self.q, self.fns, self._obs_batch(obs), None, self.exact).argmax(dim=2).cpu().numpy()
+            _mlp_forward(self.q, self.fns, self._obs_batch(obs), None, self.exact)
+            .argmax(dim=2)
+            .cpu()
+            .numpy()
         )
 
     @torch.no_grad()
