@@ -1,7 +1,8 @@
 """Population throughput: N seeds trained together (rlcore.Population) vs single-seed runs.
 
 Run: `python -m benchmarks.population [--quick] [--repeats N] [--sizes 1,2,4,8,16]
-[--sb3] [--no-deep] [--no-dqn] [--out benchmarks/results]`.
+[--sb3] [--no-deep] [--no-dqn] [--out benchmarks/results] [--replot]`; writes
+population.{json,md} and figures/population.png under --out.
 
 Kept apart from benchmarks/speed.py (rlcore vs SB3, one seed): here every number is a
 ratio to a single-seed rlcore run made just before it: per repeat and population size, a
@@ -189,6 +190,40 @@ def sb3_td3_rate(window: int, start: int) -> float | None:
     return _run_sb3(lambda: sb3(0), _Window(start, window))
 
 
+def figure(results: dict, path: Path) -> None:
+    """Throughput (vs N sequential runs) and wall time (vs one run) against N: per-repeat
+    points and the median line, the targets dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sizes = {int(n): row for n, row in results["td3"]["sizes"].items()}
+    ns = sorted(sizes)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    for ax, key, target, label in (
+        (axes[0], "throughput", 4.0, "throughput vs N sequential runs"),
+        (axes[1], "wall", 2.0, "wall time vs one single-seed run"),
+    ):
+        for n in ns:
+            ax.scatter([n] * len(sizes[n][key]), sizes[n][key], s=12, color="0.6", zorder=2)
+        ax.plot(ns, [sizes[n][f"{key}_median"] for n in ns], "o-", color="C0", label="median")
+        ax.axhline(
+            target, ls="--", color="C3", lw=1, label=f"issue 14 target at N = 8 ({target:g}x)"
+        )
+        ax.set_xscale("log", base=2)
+        ax.set_xticks(ns, [str(n) for n in ns])
+        ax.set_xlabel("members N")
+        ax.set_title(label, fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(results["td3"]["case"], fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def markdown(results: dict, command: str) -> str:
     m = results["machine"]
     td3 = results["td3"]
@@ -251,7 +286,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--no-dqn", action="store_true", help="skip the Double DQN case")
     parser.add_argument("--no-deep", action="store_true", help="skip the deep-network case")
     parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument(
+        "--replot", action="store_true", help="only redraw the figure from OUT/population.json"
+    )
     args = parser.parse_args(argv)
+    out = Path(args.out)
+    stem = "population_quick" if args.quick else "population"
+    if args.replot:
+        saved = out / f"{stem}.json"
+        if not saved.exists():
+            parser.error(f"--replot: no {saved} (run the benchmark first)")
+        figure(json.loads(saved.read_text()), out / "figures" / f"{stem}.png")
+        return
     repeats = args.repeats or (1 if args.quick else 3)
     sizes = [int(s) for s in args.sizes.split(",")]
     window, start = (200, 1100) if args.quick else (1000, 1100)
@@ -275,12 +321,11 @@ def main(argv: list[str] | None = None) -> None:
     if args.sb3:
         results["sb3_td3_steps_per_s"] = sb3_td3_rate(window, start)
     results["machine"]["loadavg_end"] = os.getloadavg()
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    stem = "population_quick" if args.quick else "population"
     command = "python -m benchmarks.population " + " ".join(sys.argv[1:] if argv is None else argv)
     (out / f"{stem}.json").write_text(json.dumps(results, indent=2, default=float))
     (out / f"{stem}.md").write_text(markdown(results, command.strip()))
+    figure(results, out / "figures" / f"{stem}.png")
     print(markdown(results, command.strip()))
 
 
