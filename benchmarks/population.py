@@ -2,7 +2,8 @@
 
 Run: `python -m benchmarks.population [--quick] [--repeats N] [--sizes 1,2,4,8,16]
 [--sb3] [--no-deep] [--no-dqn] [--out benchmarks/results] [--replot]`; writes
-population.{json,md} and figures/population.png under --out.
+population.{json,md} and figures/population.png under --out (population_quick.* with
+--quick).
 
 Kept apart from benchmarks/speed.py (rlcore vs SB3, one seed): here every number is a
 ratio to a single-seed rlcore run made just before it: per repeat and population size, a
@@ -208,9 +209,9 @@ def figure(results: dict, path: Path) -> None:
         for n in ns:
             ax.scatter([n] * len(sizes[n][key]), sizes[n][key], s=12, color="0.6", zorder=2)
         ax.plot(ns, [sizes[n][f"{key}_median"] for n in ns], "o-", color="C0", label="median")
-        ax.axhline(
-            target, ls="--", color="C3", lw=1, label=f"issue 14 target at N = 8 ({target:g}x)"
-        )
+        if 8 in sizes:  # the issue's targets are for 8 members
+            label_8 = f"issue 14 target at N = 8 ({target:g}x)"
+            ax.axhline(target, ls="--", color="C3", lw=1, label=label_8)
         ax.set_xscale("log", base=2)
         ax.set_xticks(ns, [str(n) for n in ns])
         ax.set_xlabel("members N")

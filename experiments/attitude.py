@@ -138,8 +138,9 @@ SELECT_SEED = 7
 # authority b = max_torque / inertia (theta'' = b a for the normalised action a; reward,
 # observations and exploration do not see I or the bound apart), so the grid's 12 cells
 # are 8 distinct experiments: each authority is trained once (I = 1, max_torque = b) and
-# reported in every cell it stands for (`sensitivity_cells`). Fewer seeds and a shorter
-# budget than `paper`: Table I converges in ~60-80 episodes at b = 1.
+# reported in every cell it stands for (`sensitivity_cells`). A shorter budget than
+# `paper` (to fit the 30-minute default; docs/attitude.md says where it is too short),
+# seeds capped at SENS_SEEDS.
 SENS_INERTIA = (0.5, 1.0, 2.0, 5.0)
 SENS_TORQUE = (0.5, 1.0, 2.0)
 SENS_EPISODES = 150  # reduced (Table I: 900) to fit the 30-minute default; see docs/attitude.md

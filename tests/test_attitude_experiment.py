@@ -130,10 +130,11 @@ def test_sensitivity_variants_expand_over_the_grid(monkeypatch):
     assert all(b == pytest.approx(t / i) for b, cs in cells.items() for i, t in cs)
     specs = [
         s
-        for s in attitude.runs(quick=False, seeds=5)
+        for s in attitude.runs(quick=False, seeds=7)
         if attitude.is_sensitivity(s.params["variant"])
     ]
-    assert len(specs) == 8 * attitude.SENS_SEEDS
+    assert attitude.SENS_SEEDS == 5
+    assert len(specs) == 8 * 5  # capped at SENS_SEEDS, not the 7 asked for
     for s in specs:
         assert s.algorithm == "TD3" and s.config == attitude.PAPER_CONFIG
         assert s.budget == attitude.SENS_EPISODES and s.budget_unit == "episodes"
