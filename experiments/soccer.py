@@ -50,9 +50,11 @@ from experiments.runner import ReportContext, RunResult, RunSpec
 NAME = "soccer"
 TITLE = "REINFORCE soccer-robot navigation and obstacle avoidance (PAPERS.md section 2)"
 PAPER_BUDGET = "LR 0.02: ~30 min, LR 0.01: ~50 min of training (no steps or episodes given)"
-# 10 seeds per trained variant (5 before seed populations, issue 14: a Double DQN variant's
-# seeds now train as one rlcore.Population, which made room within the 30 minutes).
+# 10 seeds per Double DQN variant (5 before seed populations, issue 14: a variant's seeds now
+# train as one rlcore.Population, which made room within the 30 minutes); REINFORCE runs
+# still train one by one, so its variants stay at REINFORCE_SEEDS.
 DEFAULT_SEEDS = 10
+REINFORCE_SEEDS = 5
 
 ENV_ID = "rlcore/SoccerNav-v0"
 BLOCK = 100  # tasks per point of the success curve (the paper's "every 100 tasks")
@@ -109,6 +111,7 @@ def _variant(
         budget=budget,
         quick_budget=quick,
         num_envs=num_envs,
+        max_seeds=REINFORCE_SEEDS if algorithm == "REINFORCE" else None,
         params={"task": task, "finetune": finetune, **params},
     )
 

@@ -156,13 +156,17 @@ def test_tiny_run_writes_report_and_figures(tmp_path, monkeypatch):
 
 
 def test_default_budgets_and_seeds(monkeypatch):
-    """DEFAULT_SEEDS (10) seeds per trained configuration, the greedy references once;
-    obstacle variants train with 1-2 obstacles."""
+    """10 seeds per Double DQN configuration, 5 per REINFORCE one (it gets no population
+    speed-up), the greedy references once; obstacle variants train with 1-2 obstacles."""
     monkeypatch.delenv("RLCORE_SOCCER_BUDGET", raising=False)
     specs = soccer.runs(quick=False, seeds=soccer.DEFAULT_SEEDS)
     trained = [k for k, v in soccer.VARIANTS.items() if v.trains]
     assert soccer.DEFAULT_SEEDS == 10
-    assert len(specs) == 10 * len(trained) + (len(soccer.VARIANTS) - len(trained))
+    seeds = {k: 10 if v.algorithm == "DQN" else 5 for k, v in soccer.VARIANTS.items() if v.trains}
+    assert {v.algorithm for k, v in soccer.VARIANTS.items() if v.trains} == {"DQN", "REINFORCE"}
+    counts = {k: sum(s.params["variant"] == k for s in specs) for k in seeds}
+    assert counts == seeds
+    assert len(specs) == sum(seeds.values()) + (len(soccer.VARIANTS) - len(trained))
     for s in specs:
         if s.params["task"] == "reference":
             continue
