@@ -125,51 +125,29 @@ def td3_case(sizes, repeats: int, window: int, start: int) -> dict:
     }
 
 
-def deep_case(n: int, repeats: int, window: int, start: int) -> dict:
-    """TD3 with DEEP_SETTINGS: N members against single-seed runs, as td3_case."""
+def paired_case(
+    case: str, algorithm, env_id: str, settings: dict, n: int, repeats: int, window: int, start: int
+) -> dict:
+    """One population size of one case: per repeat a single-seed run, then N members."""
     throughput, walls = [], []
     for r in range(repeats):
-        agent = TD3(gym.make("Pendulum-v1"), seed=100 * r, **DEEP_SETTINGS)
+        agent = algorithm(gym.make(env_id), seed=100 * r, **settings)
         single = _timed_rate(agent, agent, start, window)
         del agent
-        population = Population(
-            TD3, "Pendulum-v1", [100 * r + k for k in range(n)], **DEEP_SETTINGS
-        )
+        population = Population(algorithm, env_id, [100 * r + k for k in range(n)], **settings)
         rate = _timed_rate(population, population[0], start, window)
-        throughput.append(n * rate / single)
-        walls.append(single / rate)
-        print(
-            f"repeat {r}: TD3 deep nets single {single:.1f} steps/s, N={n} {rate:.1f} per "
-            f"member, throughput x{throughput[-1]:.2f}",
-            flush=True,
-        )
+        batched = population.batched
         del population
-    return {
-        "case": f"TD3 Pendulum-v1, actor [64]x4, critic [64, 128, 128, 64, 64], batch 64, {n} seeds",
-        "throughput": throughput,
-        "wall": walls,
-        "throughput_median": statistics.median(throughput),
-        "wall_median": statistics.median(walls),
-    }
-
-
-def dqn_case(n: int, repeats: int, window: int, start: int) -> dict:
-    throughput, walls = [], []
-    for r in range(repeats):
-        single_agent = DQN(gym.make("CartPole-v1"), seed=100 * r, **DQN_SETTINGS)
-        single = _timed_rate(single_agent, single_agent, start, window)
-        population = Population(DQN, "CartPole-v1", [100 * r + k for k in range(n)], **DQN_SETTINGS)
-        rate = _timed_rate(population, population[0], start, window)
         throughput.append(n * rate / single)
         walls.append(single / rate)
         print(
-            f"repeat {r}: Double DQN single {single:.1f} steps/s, N={n} {rate:.1f} per member "
-            f"(batched: {population.batched}), throughput x{throughput[-1]:.2f}",
+            f"repeat {r}: {case}: single {single:.1f} steps/s, N={n} {rate:.1f} per member "
+            f"(batched: {batched}), throughput x{throughput[-1]:.2f}",
             flush=True,
         )
     return {
-        "case": f"Double DQN CartPole-v1, SB3 defaults, {n} seeds",
-        "batched": population.batched,
+        "case": case,
+        "batched": batched,
         "throughput": throughput,
         "wall": walls,
         "throughput_median": statistics.median(throughput),
@@ -315,10 +293,29 @@ def main(argv: list[str] | None = None) -> None:
         "td3": td3_case(sizes, repeats, window, start),
     }
     if not args.no_deep:
-        results["deep"] = deep_case(DEEP_MEMBERS, repeats, window, start)
+        results["deep"] = paired_case(
+            f"TD3 Pendulum-v1, actor [64]x4, critic [64, 128, 128, 64, 64], batch 64, "
+            f"{DEEP_MEMBERS} seeds",
+            TD3,
+            "Pendulum-v1",
+            DEEP_SETTINGS,
+            DEEP_MEMBERS,
+            repeats,
+            window,
+            start,
+        )
     if not args.no_dqn:
         results["dqn_window"] = 2000 if args.quick else 3000
-        results["dqn"] = dqn_case(8, repeats, results["dqn_window"], 1000)
+        results["dqn"] = paired_case(
+            "Double DQN CartPole-v1, SB3 defaults, 8 seeds",
+            DQN,
+            "CartPole-v1",
+            DQN_SETTINGS,
+            8,
+            repeats,
+            results["dqn_window"],
+            1000,
+        )
     if args.sb3:
         results["sb3_td3_steps_per_s"] = sb3_td3_rate(window, start)
     results["machine"]["loadavg_end"] = os.getloadavg()
